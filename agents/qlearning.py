@@ -112,6 +112,8 @@ def _step_size(cfg: QLambdaConfig, rows: np.ndarray, vals: np.ndarray, B: int):
     """α, or with ``step_cap`` the per-agent α_eff = min(α, 1/‖φ(s)‖²) as a (B, 1) column."""
     if not cfg.step_cap:
         return cfg.alpha
+    if B == 1:  # one agent: a Python scalar (the same number for binary features; ~10x cheaper)
+        return min(cfg.alpha, 1.0 / max(float(vals @ vals), 1e-12))
     sq = np.bincount(rows, weights=vals * vals, minlength=B)  # ‖φ(s)‖² per agent
     return np.minimum(cfg.alpha, 1.0 / np.maximum(sq, 1e-12))[:, None]
 
@@ -152,6 +154,9 @@ class ParallelQLambda:
     def _alloc(self) -> None:
         self._tmp = np.empty_like(self.W)
         self._xx = np.empty((self.B, self.F, 2))  # [phi | phi_next] columns for one matmul
+        BT, AF = self.B * self.W.shape[1], self.A * self.F
+        # (B·T, A·F) views for the single-agent path (W and E are replaced only by add_tasks, which calls _alloc)
+        self._W2, self._E2, self._tmp2 = self.W.reshape(BT, AF), self.E.reshape(BT, AF), self._tmp.reshape(BT, AF)
 
     @property
     def T(self) -> int:
@@ -209,7 +214,10 @@ class ParallelQLambda:
         active : (B,) bool or None — agents that did not step (already finished) learn nothing:
             their weights are untouched; their traces decay (time passes for the whole batch).
         """
-        cfg, b, a = self.config, self._b, np.asarray(action)
+        cfg = self.config
+        if self.B == 1 and active is None and cfg.apply == "all":
+            return self._update_single(phi, int(action[0]), reward, phi_next, terminal)
+        b, a = self._b, np.asarray(action)
         W, E = self.W, self.E
         B, T, A, F = W.shape
         terminal = np.asarray(terminal, bool)
@@ -223,8 +231,9 @@ class ParallelQLambda:
         _raise_if_diverged(cfg, np.abs(qq).max())
         q_s = qq[..., 0]
         q_sa = q_s[b, :, a]  # (B, T)
+        q_max = qq.max(axis=2)  # (B, T, 2): max_a Q(s, a) and max_a' Q(s', a') in one reduction
         any_term = terminal.any()
-        q_next = qq[..., 1].max(axis=2)
+        q_next = q_max[..., 1]
         if any_term:
             q_next = np.where(terminal, 0.0, q_next)
         delta = reward + cfg.gamma * q_next - q_sa
@@ -233,10 +242,11 @@ class ParallelQLambda:
             delta = np.where(active[:, None], delta, 0.0)
 
         if cfg.cut_traces:  # Watkins: a non-greedy action for task t cuts t's trace
-            cut = q_sa < q_s.max(axis=2)
+            cut = q_sa < q_max[..., 0]
             if active is not None:
                 cut &= active[:, None]
-            E[cut] = 0.0
+            if cut.any():
+                E[cut] = 0.0
 
         # trace of the taken action: e_t[a] <- phi (replacing) or += phi (accumulating),
         # written only at the non-zero features (one fancy assignment of shape (k, T))
@@ -264,6 +274,44 @@ class ParallelQLambda:
             decay = np.where(terminal & (True if active is None else active[:, None]), 0.0, cfg.gamma * cfg.lam)
             E2 *= decay.reshape(B * T, 1)
         return delta
+
+    def _update_single(self, phi, a, reward, phi_next, terminal) -> np.ndarray:
+        """:meth:`update` for one agent, every agent active: the same arithmetic in the same
+        order (bit-identical, ``tests/test_qlearning.py``) with half the numpy calls — at
+        5 tasks × 9 actions × 204 features the per-call overhead, not the arithmetic, is
+        most of a step."""
+        cfg, E = self.config, self.E
+        T, A = self.W.shape[1], self.A
+        xx = self._xx[0]
+        xx[:, 0] = phi[0]
+        xx[:, 1] = phi_next[0]
+        qq = np.matmul(self._W2.reshape(T * A, self.F), xx)  # (T*A, 2)
+        _raise_if_diverged(cfg, np.abs(qq).max())
+        qq = qq.reshape(T, A, 2)
+        q_sa = qq[:, a, 0]  # (T,)
+        q_max = qq.max(axis=1)  # (T, 2)
+        term = np.asarray(terminal, bool)[0]
+        any_term = term.any()
+        q_next = np.where(term, 0.0, q_max[:, 1]) if any_term else q_max[:, 1]
+        delta = reward[0] + cfg.gamma * q_next - q_sa
+        if cfg.cut_traces:
+            cut = q_sa < q_max[:, 0]
+            if cut.any():
+                E[0][cut] = 0.0
+        cols = phi[0].nonzero()[0]
+        vals = phi[0, cols]
+        if cfg.trace == "replacing":
+            E[0, :, a, cols] = vals[:, None]
+        else:
+            E[0, :, a, cols] += vals[:, None]
+        alpha = _step_size(cfg, None, vals, 1)
+        np.multiply(self._E2, (alpha * delta)[:, None], out=self._tmp2)
+        self._W2 += self._tmp2
+        if any_term:
+            self._E2 *= np.where(term, 0.0, cfg.gamma * cfg.lam)[:, None]
+        else:
+            self._E2 *= cfg.gamma * cfg.lam
+        return delta[None, :]
 
 
 def make_learner(n_agents: int, n_tasks: int, n_actions: int, n_features: int,

@@ -87,6 +87,28 @@ def test_parallel_tasks_equal_each_task_alone(cfg):
         np.testing.assert_allclose(alone.W[0, 0], together.W[0, t], rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize("cfg", [QLambdaConfig(), QLambdaConfig(cut_traces=True), QLambdaConfig(step_cap=False),
+                                 QLambdaConfig(trace="accumulating", alpha=0.01)])
+def test_single_agent_fast_path_is_bit_identical_to_the_general_update(cfg):
+    """B = 1 takes ParallelQLambda._update_single; passing ``active`` forces the general path."""
+    F, A, T, n = 12, 4, 3, 300
+    phi, a, r, term = _stream(n, F, A, T, seed=2)
+    fast = ParallelQLambda(1, T, A, F, cfg, np.random.default_rng(5))
+    general = ParallelQLambda(1, T, A, F, cfg, np.random.default_rng(5))
+    every = np.ones(1, bool)
+    for k in range(n):
+        d1 = fast.update(phi[k][None], a[k : k + 1], r[k][None], phi[k + 1][None], term[k][None])
+        d2 = general.update(phi[k][None], a[k : k + 1], r[k][None], phi[k + 1][None], term[k][None], active=every)
+        assert d1.shape == d2.shape == (1, T) and np.array_equal(d1, d2)
+    assert np.array_equal(fast.W, general.W) and np.array_equal(fast.E, general.E)
+    fast.add_tasks(1)  # the fast path's 2-D views must follow the new arrays
+    general.add_tasks(1)
+    general.W[...] = fast.W
+    fast.update(phi[0][None], a[:1], np.zeros((1, T + 1)), phi[1][None], np.zeros((1, T + 1), bool))
+    general.update(phi[0][None], a[:1], np.zeros((1, T + 1)), phi[1][None], np.zeros((1, T + 1), bool), active=every)
+    assert np.array_equal(fast.W, general.W)
+
+
 def test_batch_of_agents_equals_agents_run_one_by_one():
     F, A, T, n, B = 10, 3, 2, 200, 4
     streams = [_stream(n, F, A, T, seed=10 + b) for b in range(B)]
