@@ -23,6 +23,7 @@ COMMAND_MODULES = [
     "evobot_sim.commands.bench_env",
     "evobot_sim.commands.render",
     "evobot_sim.commands.calibrate",
+    "evobot_sim.commands.check",
 ]
 
 
