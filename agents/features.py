@@ -2,16 +2,27 @@
 
 The paper's full feature vector is F = F_e ∪ F_a: the environment-feature bits F_e
 (4 stimulus bits in the 2D world, 3 in the robot arena) followed by the agent's state
-features F_a.  Two encodings of F_a are offered:
+features F_a.  Three encodings of F_a are offered:
 
 ``"onehot"`` (the paper's linear FA)
     one one-hot block per state dimension, concatenated: 100 + 100 bins in 2D,
     300 (x) + 300 (y) + 200 (heading) bins for the robot.  Exactly one bit is set per
-    dimension.
+    dimension.  With a linear Q the dimensions then enter as independent additive terms.
 ``"tabular"``
     a single one-hot over the product grid of all dimensions (one feature per cell);
     the environment bits are *not* appended, because in a tabular value function
     the cell already determines them.
+``"tiles"`` (conjunctive tile coding, Sutton & Barto 2018, §9.5.4)
+    ``n_tilings`` tilings, each a grid over *all* dimensions jointly (``bins`` tiles per
+    dimension), offset from one another asymmetrically: tiling i is displaced by
+    ``i·(2j+1)/n_tilings`` of a tile width along dimension j (the displacement vector
+    (1, 3, 5, …) of §9.5.4), taken modulo one tile.  A non-periodic dimension needs
+    ``bins + 1`` tiles per tiling (the displaced grid sticks out by up to one tile); a
+    periodic one (heading) has ``bins`` tiles and wraps.  Exactly one tile per tiling is
+    active, so ``n_tilings`` state bits are set.  ``hash_size > 0`` folds the
+    ``n_tilings · Π tiles`` indices into that many features with a fixed multiplicative
+    hash (collisions may then merge two active tiles into one bit).  Environment bits
+    come first, as for "onehot".
 
 Layout of a feature vector: ``[env bits (n_env) | state block]`` — the authors' MATLAB
 code (``featsfromstate.m``) puts the environment bits first, and so do we.
@@ -19,24 +30,33 @@ code (``featsfromstate.m``) puts the environment bits first, and so do we.
 Binning: bin ``k = floor((x - low) / (high - low) * bins)``, clipped to ``[0, bins-1]``;
 a periodic dimension (heading) wraps into ``[low, high)`` first.  (The authors' code
 uses ``round(bins * x / high)`` with 1-based indices; the difference only moves bin
-edges by half a bin.)
+edges by half a bin.)  Tiles: ``k = floor(u + o_ij)`` with ``u = (x - low)·bins/span``
+and ``o_ij`` the offset above, clipped to ``[0, bins]`` (wrapped modulo ``bins`` when
+periodic).
 
 A :class:`FeatureSpec` has a stable :attr:`~FeatureSpec.fingerprint` (a hash of its
-canonical JSON form) so a stored weight vector knows what its elements mean.
+canonical JSON form) so a stored weight vector knows what its elements mean.  The
+tile parameters enter the canonical form only for "tiles", so the fingerprints of the
+"onehot" and "tabular" specs (and every file that stores them) are unchanged.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import math
 from dataclasses import asdict, dataclass, field
+from typing import Sequence
 
 import numpy as np
 
-__all__ = ["Dimension", "FeatureSpec", "FEATURE_FORMAT_VERSION"]
+__all__ = ["Dimension", "FeatureSpec", "FEATURE_FORMAT_VERSION", "ROBOT_REPRESENTATIONS"]
 
 FEATURE_FORMAT_VERSION = 1
-_KINDS = ("onehot", "tabular")
+_KINDS = ("onehot", "tabular", "tiles")
+_HASH_MULT = 2654435761  # Knuth's multiplicative hash constant (mod 2**32)
+#: the robot study's representations: the paper's separate bins, tile coding, tabular
+ROBOT_REPRESENTATIONS = ("bins", "tiles", "tabular")
 
 
 @dataclass(frozen=True)
@@ -72,17 +92,26 @@ class FeatureSpec:
     Parameters
     ----------
     dims : tuple of Dimension
-        The state dimensions, in order.
+        The state dimensions, in order (for "tiles", ``bins`` is the number of tiles per
+        dimension of one tiling).
     n_env : int
-        Number of environment-feature bits F_e (placed first).
-    kind : {"onehot", "tabular"}
+        Number of environment-feature bits F_e (placed first; not used by "tabular").
+    kind : {"onehot", "tabular", "tiles"}
         See the module docstring.
+    n_tilings : int
+        Number of offset tilings ("tiles" only; 1 otherwise).
+    hash_size : int
+        "tiles" only: 0 for no hashing, else the number of state features the tile
+        indices are hashed into.
     """
 
     dims: tuple[Dimension, ...]
     n_env: int = 0
     kind: str = "onehot"
+    n_tilings: int = 1
+    hash_size: int = 0
     _offsets: tuple[int, ...] = field(init=False, repr=False, compare=False)
+    _tiles: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "dims", tuple(self.dims))
@@ -92,6 +121,13 @@ class FeatureSpec:
             raise ValueError("a FeatureSpec needs at least one dimension")
         if int(self.n_env) != self.n_env or self.n_env < 0:
             raise ValueError(f"n_env must be a non-negative integer, got {self.n_env}")
+        if self.kind != "tiles" and (self.n_tilings != 1 or self.hash_size != 0):
+            raise ValueError(f"n_tilings and hash_size apply to kind 'tiles' only, not {self.kind!r}")
+        if int(self.n_tilings) != self.n_tilings or self.n_tilings < 1:
+            raise ValueError(f"n_tilings must be a positive integer, got {self.n_tilings}")
+        if int(self.hash_size) != self.hash_size or self.hash_size < 0:
+            raise ValueError(f"hash_size must be a non-negative integer, got {self.hash_size}")
+        tiles = ()
         if self.kind == "onehot":
             offs, o = [], self.n_env
             for d in self.dims:
@@ -99,30 +135,55 @@ class FeatureSpec:
                 o += d.bins
         else:
             offs = [0]
+        if self.kind == "tiles":
+            tiles = self._tile_geometry()
         object.__setattr__(self, "_offsets", tuple(offs))
+        object.__setattr__(self, "_tiles", tiles)
+
+    def _tile_geometry(self) -> tuple:
+        """Per dimension (low, span, bins/span, periodic, bins, tiles per tiling), the offsets
+        ``o[i][j] = ((i·(2j+1)) mod n) / n`` (S&B §9.5.4) and the cells per tiling."""
+        n = int(self.n_tilings)
+        per_dim = tuple((float(d.low), float(d.high - d.low), d.bins / (d.high - d.low), bool(d.periodic),
+                         int(d.bins), int(d.bins) if d.periodic else int(d.bins) + 1) for d in self.dims)
+        shift = tuple(tuple(((i * (2 * j + 1)) % n) / n for j in range(len(self.dims))) for i in range(n))
+        cells = int(np.prod([t[5] for t in per_dim]))
+        if n * cells >= 2**31:
+            raise ValueError(f"{n} tilings of {cells} tiles are too many to index (use fewer tiles)")
+        return per_dim, shift, cells
 
     # ------------------------------------------------------------------ sizes
+    @property
+    def tiles_per_tiling(self) -> int:
+        """Cells of one tiling ("tiles" only)."""
+        return self._tiles[2]
+
     @property
     def n_state(self) -> int:
         """Length of the state block F_a."""
         if self.kind == "onehot":
             return int(sum(d.bins for d in self.dims))
+        if self.kind == "tiles":
+            return int(self.hash_size) if self.hash_size else int(self.n_tilings) * self._tiles[2]
         return int(np.prod([d.bins for d in self.dims]))
 
     @property
     def n_features(self) -> int:
         """Total length of a feature vector."""
-        return self.n_state + (self.n_env if self.kind == "onehot" else 0)
+        return self.n_state + (0 if self.kind == "tabular" else self.n_env)
 
     # ------------------------------------------------------------------ encoding
     def active_indices(self, states: np.ndarray) -> np.ndarray:
-        """Indices of the set state bits: shape (B, n_dims) for "onehot", (B, 1) for "tabular".
+        """Indices of the set state bits: shape (B, n_dims) for "onehot", (B, 1) for "tabular",
+        (B, n_tilings) for "tiles" (env-bit offset included, as for "onehot").
 
         ``states`` has shape (n_dims,) or (B, n_dims).
         """
         S = np.atleast_2d(np.asarray(states, dtype=np.float64))
         if S.shape[1] != len(self.dims):
             raise ValueError(f"expected states with {len(self.dims)} columns, got shape {S.shape}")
+        if self.kind == "tiles":
+            return self._tile_indices(S)
         ks = [d.bin_of(S[:, j]) for j, d in enumerate(self.dims)]
         if self.kind == "onehot":
             return np.stack([k + off for k, off in zip(ks, self._offsets)], axis=1)
@@ -130,6 +191,61 @@ class FeatureSpec:
         for k, d in zip(ks, self.dims):
             cell = cell * d.bins + k
         return cell[:, None]
+
+    def _tile_indices(self, S: np.ndarray) -> np.ndarray:
+        per_dim, shift, cells = self._tiles
+        shift = np.asarray(shift)  # (n, D)
+        cell = np.zeros((S.shape[0], self.n_tilings), dtype=np.int64)
+        for j, (low, span, scale, periodic, bins, size) in enumerate(per_dim):
+            x = S[:, j]
+            if periodic:
+                x = low + np.mod(x - low, span)
+            k = np.floor((x - low)[:, None] * scale + shift[None, :, j]).astype(np.int64)
+            k = np.mod(k, bins) if periodic else np.clip(k, 0, bins)
+            cell = cell * size + k
+        flat = np.arange(self.n_tilings, dtype=np.int64)[None, :] * cells + cell
+        if self.hash_size:
+            flat = (flat * _HASH_MULT) % 2**32 % self.hash_size
+        return flat + self.n_env
+
+    def state_indices(self, state: Sequence[float]) -> list[int]:
+        """:meth:`active_indices` of one state as a list, in scalar Python (~10x faster per call).
+
+        The same arithmetic in the same order as the vectorised encoders (Python's float
+        ``%`` and ``math.floor`` agree with numpy's ``mod`` and ``floor`` bit for bit); the
+        environments use this at every step.  ``tests/test_tile_coding.py`` checks equality.
+        """
+        if self.kind == "tiles":
+            per_dim, shift, cells = self._tiles
+            us = []
+            for (low, span, scale, periodic, _, _), x in zip(per_dim, state):
+                if periodic:
+                    x = low + (x - low) % span
+                us.append((x - low) * scale)
+            out = []
+            for i, sh in enumerate(shift):
+                cell = 0
+                for (_, _, _, periodic, bins, size), u, o in zip(per_dim, us, sh):
+                    k = math.floor(u + o)
+                    k = k % bins if periodic else min(max(k, 0), bins)
+                    cell = cell * size + k
+                flat = i * cells + cell
+                if self.hash_size:
+                    flat = (flat * _HASH_MULT) % 2**32 % self.hash_size
+                out.append(flat + self.n_env)
+            return out
+        ks = []
+        for d, x in zip(self.dims, state):
+            span = d.high - d.low
+            if d.periodic:
+                x = d.low + (x - d.low) % span
+            ks.append(min(max(math.floor((x - d.low) * (d.bins / span)), 0), d.bins - 1))
+        if self.kind == "onehot":
+            return [k + off for k, off in zip(ks, self._offsets)]
+        cell = 0
+        for k, d in zip(ks, self.dims):
+            cell = cell * d.bins + k
+        return [cell]
 
     def encode_batch(self, states: np.ndarray, env: np.ndarray | None = None, out: np.ndarray | None = None) -> np.ndarray:
         """Binary feature matrix (B, n_features), float64.
@@ -144,7 +260,7 @@ class FeatureSpec:
         else:
             out.fill(0.0)
         out[np.arange(B)[:, None], idx] = 1.0
-        if self.kind == "onehot" and self.n_env:
+        if self.kind != "tabular" and self.n_env:
             if env is None:
                 raise ValueError(f"this spec has {self.n_env} environment bits: pass env")
             E = np.atleast_2d(np.asarray(env, dtype=np.float64))
@@ -160,18 +276,23 @@ class FeatureSpec:
 
     # ------------------------------------------------------------------ identity
     def to_dict(self) -> dict:
-        return {
+        d = {
             "format": FEATURE_FORMAT_VERSION,
             "kind": self.kind,
             "n_env": int(self.n_env),
             "dims": [{**asdict(d), "low": float(d.low), "high": float(d.high), "bins": int(d.bins)} for d in self.dims],
         }
+        if self.kind == "tiles":  # only here: the onehot/tabular fingerprints stay what they were
+            d.update({"n_tilings": int(self.n_tilings), "hash_size": int(self.hash_size),
+                      "offsets": "asymmetric (1, 3, 5, ...) / n_tilings, Sutton & Barto 9.5.4"})
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> "FeatureSpec":
         if d.get("format") != FEATURE_FORMAT_VERSION:
             raise ValueError(f"unknown feature-spec format {d.get('format')!r}")
-        return cls(dims=tuple(Dimension(**x) for x in d["dims"]), n_env=int(d["n_env"]), kind=d["kind"])
+        return cls(dims=tuple(Dimension(**x) for x in d["dims"]), n_env=int(d["n_env"]), kind=d["kind"],
+                   n_tilings=int(d.get("n_tilings", 1)), hash_size=int(d.get("hash_size", 0)))
 
     @property
     def fingerprint(self) -> str:
@@ -196,3 +317,55 @@ class FeatureSpec:
             ),
             n_env=n_env,
         )
+
+    @classmethod
+    def robot_tiles(cls, size: float = 1.8, n_env: int = 3, n_tilings: int = 8, tiles: int = 10,
+                    heading_tiles: int = 8, hash_size: int = 0) -> "FeatureSpec":
+        """EvoBot, tile coding: 8 tilings of 10 × 10 × 8 tiles over (x, y, heading), 3 bits first.
+
+        8 · (11 · 11 · 8) = 7,744 tile features + 3 = 7,747 (no hashing needed).  Why these
+        sizes: a tile is 18 cm × 18 cm × 45° — the breadth of generalisation, about 5.5
+        straight steps (33 mm each, :mod:`evobot_sim.drive`) and one spin step (54.6°);
+        with 8 tilings the resolution is 2.25 cm and 5.6°, finer than one step (33 mm,
+        15.6° per curve step), so neighbouring states a step apart stay distinguishable.
+        8 = 2^3 tilings is the smallest power of two that resolves a step (4 would give
+        4.5 cm); S&B suggest a power of two ≥ 4k = 12 for k = 3 dimensions, i.e. 16 — twice
+        the features and twice the learning cost per step, which the speed target (tiles
+        ≤ ~1.1x the per-step cost of bins) does not leave room for.
+        """
+        return cls(
+            (
+                Dimension("x", 0.0, size, tiles),
+                Dimension("y", 0.0, size, tiles),
+                Dimension("heading", -np.pi, np.pi, heading_tiles, periodic=True),
+            ),
+            n_env=n_env, kind="tiles", n_tilings=n_tilings, hash_size=hash_size,
+        )
+
+    @classmethod
+    def robot_tabular(cls, size: float = 1.8, cells: int = 18, heading_cells: int = 8) -> "FeatureSpec":
+        """EvoBot, tabular: 18 × 18 × 8 = 2,592 cells of 10 cm × 10 cm × 45° (no env bits).
+
+        A cell is the goal radius (10 cm, 3 straight steps) by one spin step; one hour of
+        exploration (10,800 steps) visits each cell about 4 times on average — coarse, but
+        still learnable, unlike the 300 · 300 · 200 = 18 M cells of the paper's bins.
+        """
+        return cls(
+            (
+                Dimension("x", 0.0, size, cells),
+                Dimension("y", 0.0, size, cells),
+                Dimension("heading", -np.pi, np.pi, heading_cells, periodic=True),
+            ),
+            kind="tabular",
+        )
+
+    @classmethod
+    def robot(cls, representation: str = "bins", size: float = 1.8, n_env: int = 3) -> "FeatureSpec":
+        """The robot spec of a representation: "bins" (:meth:`paper_robot`), "tiles", "tabular"."""
+        if representation == "bins":
+            return cls.paper_robot(size=size, n_env=n_env)
+        if representation == "tiles":
+            return cls.robot_tiles(size=size, n_env=n_env)
+        if representation == "tabular":
+            return cls.robot_tabular(size=size)
+        raise ValueError(f"representation must be one of {ROBOT_REPRESENTATIONS}, got {representation!r}")

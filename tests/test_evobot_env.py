@@ -33,11 +33,12 @@ def env():
     e.close()
 
 
-def test_check_env_passes_without_warnings():
+@pytest.mark.parametrize("representation", ["bins", "tiles", "tabular"])
+def test_check_env_passes_without_warnings(representation):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         # through gym.make: the spec lets check_env test the rgb_array render mode too
-        check_env(gym.make("evobot_sim/EvoBot-v0", arena="evobot_open").unwrapped)
+        check_env(gym.make("evobot_sim/EvoBot-v0", arena="evobot_open", representation=representation).unwrapped)
 
 
 def test_registered_on_import_without_pybullet():
@@ -77,9 +78,20 @@ def test_info_and_observation(env):
     assert info["time_s"] == pytest.approx(4 / 3)
 
 
-def test_fast_features_and_bits_equal_the_reference_encoders(env):
+@pytest.fixture(scope="module", params=["bins", "tiles", "tabular"])
+def any_env(request, env):
+    if request.param == "bins":
+        yield env
+        return
+    e = EvoBotEnv(representation=request.param)
+    yield e
+    e.close()
+
+
+def test_fast_features_and_bits_equal_the_reference_encoders(any_env):
     from arena.geometry import in_circles
 
+    env = any_env
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     L = env.layout
@@ -241,3 +253,39 @@ def test_localization_profiles_drive_the_estimate():
         assert "localization_profile" in str(exc)
     else:
         raise AssertionError("an unknown profile was accepted")
+
+
+def test_representations_select_the_feature_spec_and_leave_the_dynamics_alone():
+    """The representation changes only info["features"]: same seed, same actions, same trajectory."""
+    from agents.features import FeatureSpec
+
+    acts = np.random.default_rng(5).integers(0, 5, 25)
+    traj = {}
+    for rep, n, active in (("bins", 803, 3), ("tiles", 7747, 8), ("tabular", 2592, 1)):
+        with EvoBotEnv("evobot_open", task="T1", representation=rep, physics="fast") as e:
+            assert e.representation == rep and e.feature_spec == FeatureSpec.robot(rep)
+            traj[rep] = _rollout(e, 7, acts)
+            _, info = e.reset(seed=7)
+            f = info["features"]
+            assert f.shape == (n,) and set(np.unique(f)) <= {0.0, 1.0}
+            bits = 0 if rep == "tabular" else info["env_bits"].sum()
+            assert f.sum() == active + bits
+            np.testing.assert_array_equal(f, e.feature_spec.encode(info["estimate"], info["env_bits"]))
+    for x, y, z in zip(traj["bins"], traj["tiles"], traj["tabular"]):
+        np.testing.assert_array_equal(x, y)
+        np.testing.assert_array_equal(x, z)
+    with pytest.raises(ValueError, match="representation must be one of"):
+        EvoBotEnv(representation="rbf")
+
+
+def test_bench_env_compares_representations(capsys):
+    rc = main(["bench", "env", "--representation", "tiles", "tabular", "--steps", "4", "--repeat", "3",
+               "--physics", "fast", "--arena", "evobot_open", "--json"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    reps = out["representations"]
+    assert list(reps) == ["bins", "tiles", "tabular"]  # bins is always the reference
+    assert reps["bins"]["cost_vs_bins"] == 1.0 and reps["tiles"]["n_features"] == 7747
+    for v in reps.values():
+        assert v["steps_per_s"] > 0 and v["env_steps_per_s"] >= v["steps_per_s"] and v["features_us_per_call"] > 0
+    assert out["physics"] == "fast" and isinstance(out["meets_tiles_target"], bool)

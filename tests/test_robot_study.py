@@ -6,11 +6,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from agents.knowledge_base import KnowledgeBase
+from agents.features import FeatureSpec
+from agents.knowledge_base import KnowledgeBase, KnowledgeBaseError
 from evobot_sim.cli import main
-from evobot_sim.experiments.robot_study import RobotStudyConfig, run_robot_study
+from evobot_sim.experiments.robot_study import STRATEGIES, RobotStudyConfig, _target_job, run_robot_study
 
 TINY = replace(RobotStudyConfig(), explore_s=200.0, runs=1, run_s=15.0, physics="fast", targets=("T1", "T2"))
+TILES = replace(TINY, representation="tiles", targets=("T1",), strategies=("epsilon_greedy", "som_advice", "som_advice_zero"))
 
 
 @pytest.fixture(scope="module")
@@ -72,3 +74,80 @@ def test_ray_backend_gives_the_same_results(study, tmp_path):
     s_ray = run_robot_study(TINY, tmp_path, workers=2, progress=False, backend="ray")
     assert (tmp_path / "runs.csv").read_text() == (out / "runs.csv").read_text()
     assert s_ray["backend"] == "ray"
+
+
+# ---------------------------------------------------------------- representations (issue 8), logging (issue 6)
+@pytest.fixture(scope="module")
+def tiles_study(tmp_path_factory):
+    out = tmp_path_factory.mktemp("robot_tiles")
+    return out, run_robot_study(TILES, out, workers=2, progress=False)
+
+
+def test_the_default_strategies_and_their_seeds_are_unchanged():
+    """The rng of a run is seeded with STRATEGIES.index: new strategies only ever go at the end."""
+    assert STRATEGIES[:4] == ("epsilon_greedy", "som_advice", "som_advice_kb_update", "greedy")
+    assert RobotStudyConfig().strategies == STRATEGIES[:4] and RobotStudyConfig().representation == "bins"
+    with pytest.raises(ValueError, match="representation"):
+        RobotStudyConfig(representation="rbf")
+    with pytest.raises(ValueError, match="unknown strategies"):
+        RobotStudyConfig(strategies=("epsilon_greedy", "softmax"))
+
+
+def test_bins_study_logs_advice_differs_and_steps(study):
+    out, s = study
+    rows = (out / "runs.csv").read_text().splitlines()
+    assert rows[0].endswith(",advice_differs_share,steps")
+    assert s["representation"] == "bins" and s["n_features"] == 803
+    assert s["feature_fingerprint"] == FeatureSpec.paper_robot().fingerprint
+    for t in ("T1", "T2"):
+        adv = s["results"][t]["som_advice"]
+        assert 0.0 <= adv["advice_differs_share"] <= 1.0 and adv["steps_per_run"] == 45
+        assert s["results"][t]["epsilon_greedy"]["advice_differs_share"] is None  # never advised
+
+
+def test_tiles_study_stores_tile_weights_under_the_tile_fingerprint(tiles_study, tmp_path, capsys):
+    out, s = tiles_study
+    tiles = FeatureSpec.robot_tiles()
+    assert s["representation"] == "tiles" and s["n_features"] == tiles.n_features == 7747
+    assert s["feature_fingerprint"] == tiles.fingerprint and s["config"]["representation"] == "tiles"
+    kb = KnowledgeBase.load(out / "knowledge_base.npz", fingerprint=tiles.fingerprint)
+    assert kb.dim == 5 * 7747 and kb.n_tasks == len(s["source_tasks"]) >= 1
+    with pytest.raises(KnowledgeBaseError, match="does not match"):
+        KnowledgeBase.load(out / "knowledge_base.npz", fingerprint=FeatureSpec.paper_robot().fingerprint)
+    # a bins study refuses the tile knowledge base before any work, saying what each side holds
+    with pytest.raises(KnowledgeBaseError, match=r"\('tiles' features\) does not match the study's representation 'bins'"):
+        run_robot_study(TINY, tmp_path / "a", workers=1, progress=False, kb_in=out / "knowledge_base.npz")
+    assert not (tmp_path / "a" / "summary.json").exists()
+    capsys.readouterr()
+    assert main(["study", "--kb", str(out / "knowledge_base.npz"), "--out", str(tmp_path / "b"), "--runs", "1",
+                 "--run-s", "3", "--explore-s", "3", "--representation", "tabular", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "'tiles' features" in err[0] and "'tabular'" in err[0]
+    r = s["results"]["T1"]
+    assert r["som_advice"]["advice_share"] > 0.3 and 0.0 <= r["som_advice"]["advice_differs_share"] <= 1.0
+    assert r["som_advice_zero"]["steps_per_run"] == 45 and -4500 <= r["som_advice_zero"]["mean_return"] <= 4500
+
+
+def test_tiles_results_do_not_depend_on_the_worker_count(tiles_study, tmp_path):
+    out, s2 = tiles_study
+    s1 = run_robot_study(TILES, tmp_path, workers=1, progress=False)
+    same = lambda a, b: json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)  # NaN-safe
+    assert same(s1["results"], s2["results"]) and s1["source_tasks"] == s2["source_tasks"]
+    assert (tmp_path / "runs.csv").read_text() == (out / "runs.csv").read_text()
+    assert (tmp_path / "curves.csv").read_text() == (out / "curves.csv").read_text()
+
+
+def test_zero_init_controls_and_no_state_carried_between_runs(tiles_study):
+    """A run gives the same numbers whatever ran before it in the process (a fresh world per run)."""
+    out, s = tiles_study
+    kb, cfg = str(out / "knowledge_base.npz"), TILES.to_dict()
+    a = _target_job(cfg, "som_advice_zero", 0, kb, "t")
+    uniform = _target_job(cfg, "som_advice", 0, kb, "t")
+    b = _target_job(cfg, "som_advice_zero", 0, kb, "t")
+    for key in ("return", "goals", "advice_share", "advice_differs_share", "curve", "weights_T1_run0"):
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    assert a["return"][0] == s["results"]["T1"]["som_advice_zero"]["mean_return"]  # = the pool's run
+    assert uniform["return"][0] == s["results"]["T1"]["som_advice"]["mean_return"]
+    # zero-initialised: 45 steps touch at most 45 x 11 of the 5 x 7747 weights; uniform [0, 1): none is 0
+    assert (a["weights_T1_run0"] == 0).mean() > 0.95
+    assert (uniform["weights_T1_run0"] == 0).mean() == 0.0

@@ -27,6 +27,17 @@ TinyRenderer call (same camera, size and flags as the env's) against ``env.rende
 (one file in a temporary folder, deleted afterwards; finishing it is charged to the
 blocks).  The env is stepped between frames outside the timed sections.  Same
 statistics as above: the median paired ratio and the best blocks.
+
+Representations (issue 8; ``--representation bins tiles tabular``, replaces the two
+measurements above): one env per representation in this process, the same physics
+profile (the first of ``--physics``), seeds and random actions, so all of them drive the
+same trajectory and differ only in the features.  A timed control step is what the
+study's exploration does per step: ``EvoBotEnv.step`` (features included) plus one
+Q(λ) update of 3 tasks with the study's ``RobotStudyConfig.qlambda`` (Watkins' cut traces,
+the dense engine).  Blocks rotate their order across the
+``--repeat`` rounds; reported per representation: steps/s of the best block (env alone and
+env + learning), the median over rounds of the per-step cost relative to "bins" in the
+same round (target: tiles <= 1.10x), and the feature encoding alone (us per call).
 """
 
 from __future__ import annotations
@@ -47,6 +58,7 @@ _now = _CLOCKS["cpu"]
 ENV_RATIO_TARGET = 0.95
 RTF_TARGET = 120.0
 VIDEO_RATIO_TARGET = 0.9
+TILES_COST_TARGET = 1.10  # per control step, tiles vs bins (issue 8)
 
 
 def register(subparsers) -> None:
@@ -68,6 +80,8 @@ def register(subparsers) -> None:
     e.add_argument("--clock", choices=sorted(_CLOCKS), default="cpu",
                    help="cpu: this process's CPU time (default; robust to other load), wall: elapsed")
     e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--representation", nargs="+", choices=("bins", "tiles", "tabular"), default=None,
+                   help="compare control steps/s of these feature representations instead (bins is the reference)")
     e.add_argument("--json", action="store_true", help="print a JSON summary")
     e.set_defaults(func=run)
 
@@ -187,6 +201,76 @@ def _video(arena: str, frames: int, repeat: int, seed: int) -> dict:
         env.close()
 
 
+def _rep_block(env, learner, actions, seed: int) -> tuple[float, float]:
+    """One block of control steps: (env seconds, learning seconds)."""
+    _, info = env.reset(seed=seed)
+    phi = info["features"][None]
+    r = np.full((1, learner.T), -10.0)
+    reached = np.zeros((1, learner.T), bool)
+    t_env = t_learn = 0.0
+    for a in actions:
+        t0 = _now()
+        info = env.step(int(a))[4]
+        t1 = _now()
+        phi_next = info["features"][None]
+        learner.update(phi, a[None], r, phi_next, reached)
+        t_learn += _now() - t1
+        t_env += t1 - t0
+        phi = phi_next
+    return t_env, t_learn
+
+
+def _representations(arena: str, physics: str, reps: list[str], steps: int, repeat: int, seed: int) -> dict:
+    import timeit
+
+    from agents.qlearning import make_learner
+    from evobot_sim.envs.evobot import EvoBotEnv
+    from evobot_sim.experiments.robot_study import RobotStudyConfig
+
+    reps = ["bins"] + [r for r in dict.fromkeys(reps) if r != "bins"]
+    envs = {r: EvoBotEnv(arena, task=None, terminate_on_goal=False, max_episode_steps=10**9, physics=physics,
+                         representation=r) for r in reps}
+    try:
+        qcfg = RobotStudyConfig().qlambda  # what the study runs
+        learners = {r: make_learner(1, 3, 5, e.feature_spec.n_features, qcfg, np.random.default_rng(seed))
+                    for r, e in envs.items()}
+        t = {r: {"env": [], "learn": []} for r in reps}
+        for k in range(repeat):
+            actions = np.random.default_rng(seed + k).integers(0, 5, steps)
+            for r in reps[k % len(reps):] + reps[: k % len(reps)]:  # rotate the order
+                te, tl = _rep_block(envs[r], learners[r], actions, seed + k)
+                t[r]["env"].append(te)
+                t[r]["learn"].append(tl)
+        out = {}
+        for r in reps:
+            env_t, all_t = np.asarray(t[r]["env"]), np.asarray(t[r]["env"]) + np.asarray(t[r]["learn"])
+            ref_env, ref_all = np.asarray(t["bins"]["env"]), np.asarray(t["bins"]["env"]) + np.asarray(t["bins"]["learn"])
+            enc = min(timeit.repeat(envs[r]._features, number=200, repeat=5)) / 200
+            out[r] = {"n_features": envs[r].feature_spec.n_features, "engine": type(learners[r]).__name__,
+                      "env_steps_per_s": steps / env_t.min(), "steps_per_s": steps / all_t.min(),
+                      "learn_us_per_step": 1e6 * float(np.median(t[r]["learn"])) / steps,
+                      "features_us_per_call": 1e6 * enc,
+                      "cost_vs_bins": float(np.median(all_t / ref_all)),
+                      "env_cost_vs_bins": float(np.median(env_t / ref_env))}
+        return {"physics": physics, "steps_per_block": steps, "repeat": repeat, "tasks": 3,
+                "representations": out, "tiles_target": TILES_COST_TARGET,
+                "meets_tiles_target": out["tiles"]["cost_vs_bins"] <= TILES_COST_TARGET if "tiles" in out else None}
+    finally:
+        for e in envs.values():
+            e.close()
+
+
+def _print_representations(res: dict) -> None:
+    print(f"control step = env.step + Q(λ) update of {res['tasks']} tasks ({res['physics']} physics, "
+          f"{res['repeat']} x {res['steps_per_block']} steps, interleaved)")
+    for r, v in res["representations"].items():
+        print(f"  {r:>7} ({v['n_features']:5d} features, {v['engine']}): {v['steps_per_s']:6.1f} steps/s  "
+              f"(env alone {v['env_steps_per_s']:6.1f})  learn {v['learn_us_per_step']:5.0f} us  "
+              f"features {v['features_us_per_call']:4.1f} us  cost vs bins {v['cost_vs_bins']:.3f}x "
+              f"(env alone {v['env_cost_vs_bins']:.3f}x)")
+    print(f"target: tiles <= {res['tiles_target']:.2f}x the per-step cost of bins")
+
+
 def run(args) -> int:
     if args.steps < 1 or args.repeat < 1 or args.frames < 0:
         raise InputError("--steps and --repeat must be positive, --frames non-negative")
@@ -196,6 +280,13 @@ def run(args) -> int:
     _now = _CLOCKS[args.clock]
 
     resolve_layout(args.arena)  # a bad arena file fails here, in one line
+    if args.representation:
+        res = _representations(args.arena, args.physics[0], args.representation, args.steps, args.repeat, args.seed)
+        if args.json:
+            print(json.dumps({"arena": args.arena, "seed": args.seed, "clock": args.clock, **res}, indent=2))
+        else:
+            _print_representations(res)
+        return 0
     physics = [_physics(args.arena, ph, args.steps, args.repeat, args.seed) for ph in args.physics]
     video = _video(args.arena, args.frames, args.repeat, args.seed) if args.frames else None
     if args.json:

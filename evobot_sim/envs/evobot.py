@@ -25,8 +25,9 @@ Observation
     ``pose`` true ``[x, y, yaw]``; ``estimate``; ``covariance`` (3, 3); ``ir_ranges``
     and ``ir_detected`` (L, C, R); ``close``; ``safe_mask`` (5,) bool, the actions that
     will move the robot at the *next* step; ``held`` (this step's action was gated);
-    ``env_bits`` (3,) the environment-feature bits at the estimate; ``features`` (803,)
-    :meth:`agents.features.FeatureSpec.paper_robot` of the estimate and bits;
+    ``env_bits`` (3,) the environment-feature bits at the estimate; ``features``
+    (:attr:`EvoBotEnv.feature_spec` ``.n_features``,) the feature vector of the estimate
+    and bits in the env's ``representation`` (below);
     ``task_rewards`` and ``task_reached`` (T,) for every configured task, in
     :attr:`EvoBotEnv.task_names` order (for learning many tasks in parallel
     off-policy); ``time_s`` simulated time since reset.
@@ -35,6 +36,12 @@ Episode end
     unless ``terminate_on_goal=False`` (the run goes on; e.g. the exploration phase).
     ``max_episode_steps`` (default 900 = the paper's 300 s runs at 3 Hz) *truncates*.
     ``task=None``: no own goal (rewards -10/-100 only, never terminates).
+Representation (``representation=``; the same agent code learns on any of them)
+    ``"bins"`` (default, the paper's): separate one-hot bins of x, y, heading, 300 + 300 +
+    200, plus the 3 bits = 803 (:meth:`agents.features.FeatureSpec.paper_robot`);
+    ``"tiles"``: conjunctive tile coding, 8 offset tilings of 10 x 10 x 8 tiles over
+    (x, y, heading), 3 bits first = 7,747 (:meth:`~agents.features.FeatureSpec.robot_tiles`);
+    ``"tabular"``: one cell of 18 x 18 x 8 = 2,592 (:meth:`~agents.features.FeatureSpec.robot_tabular`).
 Reset
     ``reset(seed=...)`` seeds ``self.np_random``, the single source of every random
     number (start pose, IR, odometry, heading and position-fix noise), so a seed gives
@@ -53,7 +60,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from agents.features import FeatureSpec
+from agents.features import ROBOT_REPRESENTATIONS, FeatureSpec
 from arena.layout import Layout
 
 from ..drive import N_ACTIONS, ControlTiming
@@ -96,6 +103,8 @@ class EvoBotEnv(gym.Env):
         A fitted localisation profile of :mod:`evobot_sim.localization_profiles` instead:
         "tracked" (the 3-state EKF with position fixes, fitted noise) or "evobot" (the real
         sensor set — encoders, optical flow, IMU yaw — no absolute fix, so drift is real).
+    representation : {"bins", "tiles", "tabular"}
+        The feature vector in ``info["features"]`` (module docstring; default the paper's "bins").
     render_mode : {None, "rgb_array"}
     render_size : (int, int)
         Frame width and height (default 320 x 240).
@@ -108,7 +117,7 @@ class EvoBotEnv(gym.Env):
                  terminate_on_goal: bool = True, goal_source: str = "estimate",
                  physics: str = "default", physics_hz: float = 240.0, control_hz: float = 3.0,
                  localization: LocalizationNoise | None = None, localization_profile: str | None = None,
-                 render_mode: str | None = None,
+                 representation: str = "bins", render_mode: str | None = None,
                  render_size: tuple[int, int] = (320, 240)) -> None:
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
@@ -137,7 +146,11 @@ class EvoBotEnv(gym.Env):
         self.localization_profile = localization_profile
         self.noise = localization or LocalizationNoise()
         self.timing = ControlTiming(physics_hz, control_hz)
-        self.feature_spec = FeatureSpec.paper_robot(size=L.width, n_env=len(L.stimuli))
+        if representation not in ROBOT_REPRESENTATIONS:
+            raise ValueError(f"representation must be one of {ROBOT_REPRESENTATIONS}, got {representation!r}")
+        self.representation = representation
+        self.feature_spec = FeatureSpec.robot(representation, size=L.width, n_env=len(L.stimuli))
+        self._n_bits = 0 if self.feature_spec.kind == "tabular" else self.feature_spec.n_env
         # row 0: the env's own task (if any); then the reported tasks
         rows = ([task] if task is not None else []) + list(tasks)
         self._goal_xy = np.array([L.goal(n).center for n in rows], dtype=float).reshape(-1, 2)
@@ -177,23 +190,17 @@ class EvoBotEnv(gym.Env):
                                for cx, cy, rad in self._stimuli])
 
     def _features(self) -> np.ndarray:
-        """``self.feature_spec.encode(estimate, bits)``, scalar arithmetic (~10x faster).
+        """``self.feature_spec.encode(estimate, bits)`` through the spec's scalar
+        :meth:`~agents.features.FeatureSpec.state_indices` (~10x faster than ``encode``).
 
-        The same bin rule as :meth:`agents.features.Dimension.bin_of` (Python's float
-        ``%`` and numpy's ``mod`` agree bit for bit); ``tests/test_evobot_env.py`` checks
-        equality with ``encode``.
+        The same rules as :meth:`agents.features.FeatureSpec.active_indices` bit for bit;
+        ``tests/test_evobot_env.py`` checks equality with ``encode`` for every representation.
         """
         spec = self.feature_spec
         f = np.zeros(spec.n_features)
-        f[: spec.n_env] = self._bits
-        off = spec.n_env
-        for d, x in zip(spec.dims, self._est.ekf.x[:, 0].tolist()):
-            span = d.high - d.low
-            if d.periodic:
-                x = d.low + (x - d.low) % span
-            k = math.floor((x - d.low) * (d.bins / span))
-            f[off + min(max(k, 0), d.bins - 1)] = 1.0
-            off += d.bins
+        if self._n_bits:
+            f[: self._n_bits] = self._bits
+        f[spec.state_indices(self._est.ekf.x[:, 0].tolist())] = 1.0
         return f
 
     def _obs(self) -> np.ndarray:

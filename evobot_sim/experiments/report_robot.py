@@ -27,6 +27,18 @@ def _arena(ax, layout) -> None:
     ax.set_xlim(0, layout.width), ax.set_ylim(0, layout.height), ax.set_aspect("equal")
 
 
+def _get(res: dict, key: str, k: int) -> float:
+    """``res[key][k]`` as a float, NaN where a (cached, older) result lacks the key."""
+    return float(res[key][k]) if key in res else float("nan")
+
+
+def _mean_or_none(values: list[float], digits: int = 4) -> float | None:
+    """The mean of the finite values (rounded), None if there are none (e.g. no advised step)."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    return round(float(v.mean()), digits) if len(v) else None
+
+
 def write_report(cfg, out: Path, layout, names, explored, kb, jobs, results) -> dict:
     targets, strategies = list(cfg.targets), list(cfg.strategies)
 
@@ -63,14 +75,19 @@ def write_report(cfg, out: Path, layout, names, explored, kb, jobs, results) -> 
         runs = [by[(s, r)] for r in range(cfg.runs) if (s, r) in by]
         for r, res in enumerate(runs):
             for k, t in enumerate(targets):
-                rows.append([s, r, t, res["return"][k], int(res["goals"][k]), res["advice_share"][k], res["winner_cos"][k]])
+                rows.append([s, r, t, res["return"][k], int(res["goals"][k]), res["advice_share"][k], res["winner_cos"][k],
+                             _get(res, "advice_differs_share", k), int(res["steps"][k]) if "steps" in res else ""])
         for k, t in enumerate(targets):
             ret = np.array([res["return"][k] for res in runs])
             mu, hw = mean_ci95(ret)
             table[t][s] = {"mean_return": round(mu, 1), "ci95": round(hw, 1), "runs": len(ret),
                            "goals_per_run": round(float(np.mean([res["goals"][k] for res in runs])), 2) if runs else None,
-                           "advice_share": round(float(np.mean([res["advice_share"][k] for res in runs])), 4) if runs else None}
-    _csv(out / "runs.csv", ["strategy", "run", "target", "return", "goals_reached", "advice_share", "mean_winner_cosine"], rows)
+                           "advice_share": round(float(np.mean([res["advice_share"][k] for res in runs])), 4) if runs else None,
+                           # over advised steps: the advice differed from the agent's own greedy action (issue 6)
+                           "advice_differs_share": _mean_or_none([_get(res, "advice_differs_share", k) for res in runs]),
+                           "steps_per_run": _mean_or_none([_get(res, "steps", k) for res in runs], 1)}
+    _csv(out / "runs.csv", ["strategy", "run", "target", "return", "goals_reached", "advice_share", "mean_winner_cosine",
+                            "advice_differs_share", "steps"], rows)
 
     fig, ax = plots.plt.subplots(figsize=(5, 3.2))
     width = 0.8 / max(1, len(strategies))
@@ -121,7 +138,7 @@ def _video(cfg, out: Path, res, steps: int = 45) -> list[str]:
 
     W = np.asarray(res["weights_T1_run0"])
     env = EvoBotEnv(arena=cfg.arena, task=cfg.targets[0], tasks=(), physics=cfg.physics, render_mode="rgb_array",
-                    localization_profile=cfg.localization)
+                    localization_profile=cfg.localization, representation=cfg.representation)
     _, info = env.reset(seed=cfg.seed)
     written = []
     with Mp4Writer(out / "run.mp4", fps=cfg.control_hz, size=env.render_size) as mp4:

@@ -4,7 +4,7 @@
    simulated seconds at 3 Hz (paper: 1 h).  The adaptive clustering of Section 3.3 runs on
    the 3 environment bits and discovers the source tasks (S1–S3) by itself; the value
    function of every discovered task is learned in parallel, off-policy, from that one
-   stream (linear Q(λ), the 803 features of the EKF estimate).  A discovered pattern's
+   stream (linear Q(λ) on the features of the EKF estimate: the paper's 803 by default).  A discovered pattern's
    reward is the paper's: +100 where its stimuli are present, −100 close to an obstacle
    (or held by the gating), −10 otherwise.
 2. **Knowledge base.** The learned weights are stored with Algorithm 1 and saved
@@ -19,7 +19,21 @@
    measure is the paper's: the sum of rewards over the run.  Both readings of Algorithm 2's
    last line are run side by side: ``som_advice`` keeps the source knowledge base fixed;
    ``som_advice_kb_update`` adds each learned target to its run's knowledge base, so later
-   targets can use earlier ones.
+   targets can use earlier ones.  Optional controls (not in the default list):
+   ``epsilon_greedy_zero`` and ``som_advice_zero`` learn from zero-initialised weights
+   (``QLambdaConfig(init="zeros")``), so no optimism of the uniform [0, 1) start helps them.
+   (An all-zero target has cosine 0 to every node, so until ``som_advice_zero``'s weights
+   move, the winner is node 0 — with ``winner="episode"`` for its whole first episode.)
+
+Representation (``RobotStudyConfig.representation``, issue 8): the state features every
+learner uses — "bins" (default, the paper's 803), "tiles" (conjunctive tile coding, 7,747)
+or "tabular" (2,592 cells); see :mod:`evobot_sim.envs.evobot`.  The agent code is the same;
+the knowledge base stores whatever weight vector the representation gives, and its file's
+feature fingerprint says which (``kb_in`` is checked against it).
+
+Every run builds its own PyBullet world (a fresh :class:`~evobot_sim.envs.evobot.EvoBotEnv`
+per exploration and per target of a run, closed afterwards), so nothing carries from one
+run to the next in a worker and results do not depend on how jobs fall on workers.
 
 Jobs (exploration; then one per strategy × run) run on the cached process pool.
 """
@@ -36,6 +50,7 @@ import numpy as np
 
 from agents.clustering import AdaptiveClustering
 from agents.episodes import learn
+from agents.features import ROBOT_REPRESENTATIONS, FeatureSpec
 from agents.exploration import EpsilonGreedy, SOMAdvice
 from agents.gsom import GSOMConfig
 from agents.knowledge_base import KnowledgeBase
@@ -46,9 +61,13 @@ from .runner import Job, run_jobs
 __all__ = ["RobotStudyConfig", "run_robot_study"]
 
 # som_advice_kb_update: SOM advice whose knowledge base also receives each target it learned
-# (Algorithm 2's last line), so T2 and T3 can use T1 (and T2); greedy: ε = 0 (issue 6)
-STRATEGIES = ("epsilon_greedy", "som_advice", "som_advice_kb_update", "greedy")
-ADVISED = ("som_advice", "som_advice_kb_update")
+# (Algorithm 2's last line), so T2 and T3 can use T1 (and T2); greedy: ε = 0 (issue 6);
+# *_zero: zero-initialised weights.  Append only: the rng seeds use STRATEGIES.index.
+STRATEGIES = ("epsilon_greedy", "som_advice", "som_advice_kb_update", "greedy",
+              "epsilon_greedy_zero", "som_advice_zero")
+DEFAULT_STRATEGIES = STRATEGIES[:4]
+ADVISED = ("som_advice", "som_advice_kb_update", "som_advice_zero")
+ZERO_INIT = ("epsilon_greedy_zero", "som_advice_zero")
 
 
 @dataclass(frozen=True)
@@ -62,13 +81,24 @@ class RobotStudyConfig:
     runs: int = 10
     run_s: float = 300.0  # paper: 300 s per run
     epsilon: float = 0.7  # paper, both strategies
-    strategies: tuple[str, ...] = STRATEGIES
+    strategies: tuple[str, ...] = DEFAULT_STRATEGIES
     winner: str = "episode"
     physics: str = "default"  # "fast": 10 solver iterations (bounded drift, tests/test_world.py)
     localization: str = "tracked"  # fitted profiles (issue 7): "tracked" (position fixes) or "evobot" (drifts)
     control_hz: float = 3.0
-    qlambda: QLambdaConfig = field(default_factory=lambda: QLambdaConfig(cut_traces=True))
+    representation: str = "bins"  # "bins" (paper), "tiles" or "tabular" (issue 8)
+    # engine "dense": the one "auto" picks for the 803 bins anyway (same numbers); for the larger tile and
+    # tabular vectors Watkins' cuts after most exploratory steps make the deferred engine flush every weight
+    # of the task anyway, 2-3x slower than dense here (evobot-sim bench env --representation ...)
+    qlambda: QLambdaConfig = field(default_factory=lambda: QLambdaConfig(cut_traces=True, engine="dense"))
     gsom: GSOMConfig = field(default_factory=GSOMConfig)
+
+    def __post_init__(self) -> None:
+        if self.representation not in ROBOT_REPRESENTATIONS:
+            raise ValueError(f"representation must be one of {ROBOT_REPRESENTATIONS}, got {self.representation!r}")
+        bad = [s for s in self.strategies if s not in STRATEGIES]
+        if bad:
+            raise ValueError(f"unknown strategies {bad} (known: {', '.join(STRATEGIES)})")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -88,7 +118,8 @@ def _env(c: RobotStudyConfig, task: str | None, steps: int):
     from ..envs.evobot import EvoBotEnv
 
     return EvoBotEnv(arena=c.arena, task=task, tasks=(), max_episode_steps=steps + 1, terminate_on_goal=task is not None,
-                     physics=c.physics, control_hz=c.control_hz, localization_profile=c.localization)
+                     physics=c.physics, control_hz=c.control_hz, localization_profile=c.localization,
+                     representation=c.representation)
 
 
 def _pattern_rewards(bits: np.ndarray, bad: bool, patterns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -162,10 +193,12 @@ def _target_job(cfg: dict, strategy: str, run: int, kb_path: str, kb_sha: str) -
     rng = np.random.default_rng([c.seed, 3, STRATEGIES.index(strategy), run])
     out = {"return": np.zeros(len(c.targets)), "goals": np.zeros(len(c.targets), np.int64),
            "advice_share": np.zeros(len(c.targets)), "winner_cos": np.full(len(c.targets), np.nan),
+           "advice_differs_share": np.full(len(c.targets), np.nan), "steps": np.zeros(len(c.targets), np.int64),
            "curve": np.full((len(c.targets), n), np.nan), "kb_nodes": np.zeros(len(c.targets), np.int64)}
+    qcfg = dataclasses.replace(c.qlambda, init="zeros") if strategy in ZERO_INIT else c.qlambda
     for k, target in enumerate(c.targets):
-        env = _env(c, target, n)
-        learner = make_learner(1, 1, env.action_space.n, env.feature_spec.n_features, c.qlambda, rng)
+        env = _env(c, target, n)  # a fresh PyBullet world for every target of every run
+        learner = make_learner(1, 1, env.action_space.n, env.feature_spec.n_features, qcfg, rng)
         if strategy in ADVISED:
             explore = SOMAdvice(kb, c.epsilon, winner=c.winner)
         else:
@@ -176,8 +209,11 @@ def _target_job(cfg: dict, strategy: str, run: int, kb_path: str, kb_sha: str) -
         out["return"][k] = log.returns[0, used].sum()
         out["goals"][k] = int(log.reached[0, used].sum())
         out["advice_share"][k] = log.advice[0].sum() / max(1, log.steps[0].sum())
+        out["steps"][k] = int(log.steps[0].sum())
         if strategy in ADVISED:
             out["winner_cos"][k] = np.nanmean(log.winner_cos[0, used])
+            # advised steps whose action differs from the agent's own greedy one (issue 6)
+            out["advice_differs_share"][k] = log.advice_differs[0].sum() / max(1, log.advice[0].sum())
         ends = np.cumsum(log.steps[0, used])  # cumulative return at each episode end, as a step curve
         cum = np.cumsum(log.returns[0, used])
         out["curve"][k] = np.interp(np.arange(1, n + 1), ends, cum, left=np.nan)
@@ -187,6 +223,20 @@ def _target_job(cfg: dict, strategy: str, run: int, kb_path: str, kb_sha: str) -
         if k == 0 and run == 0:
             out["weights_T1_run0"] = learner.weights(0)[0]
     return out
+
+
+def _load_kb_in(path, representation: str, size: float, n_env: int) -> KnowledgeBase:
+    """A saved knowledge base whose feature fingerprint must be that of ``representation``."""
+    from agents.knowledge_base import KnowledgeBaseError
+
+    known = {FeatureSpec.robot(r, size=size, n_env=n_env).fingerprint: r for r in ROBOT_REPRESENTATIONS}
+    want = FeatureSpec.robot(representation, size=size, n_env=n_env).fingerprint
+    kb = KnowledgeBase.load(path)
+    if kb.fingerprint != want:
+        held = f"{known[kb.fingerprint]!r} features" if kb.fingerprint in known else "unknown features"
+        raise KnowledgeBaseError(f"{path}: feature fingerprint {kb.fingerprint!r} ({held}) does not match the "
+                                 f"study's representation {representation!r} ({want!r})")
+    return kb
 
 
 def run_robot_study(cfg: RobotStudyConfig, out_dir: str | Path, workers: int = 2, progress: bool = True,
@@ -199,18 +249,17 @@ def run_robot_study(cfg: RobotStudyConfig, out_dir: str | Path, workers: int = 2
     out.mkdir(parents=True, exist_ok=True)
     from ..world import resolve_layout
 
-    from agents.features import FeatureSpec
-
     layout = resolve_layout(cfg.arena)  # a bad arena file fails here, before any work
     stim = [s.name for s in layout.stimuli]
-    fingerprint = FeatureSpec.paper_robot(size=layout.width, n_env=len(stim)).fingerprint
-    base = KnowledgeBase.load(kb_in, fingerprint=fingerprint) if kb_in is not None else None  # ... and a bad KB file
+    spec = FeatureSpec.robot(cfg.representation, size=layout.width, n_env=len(stim))  # = the env's feature_spec
+    fingerprint = spec.fingerprint
+    base = _load_kb_in(kb_in, cfg.representation, layout.width, len(stim)) if kb_in is not None else None  # ... and a bad KB file
     (explored,) = run_jobs([Job(_explore_job, {"cfg": cfg.to_dict()}, "explore")], out, workers=1,
                            progress=progress, desc="exploration")
     patterns = explored["patterns"]
     names = ["+".join(s for s, b in zip(stim, p) if b > 0.5) for p in patterns]
     W = explored["weights"]
-    A, F = 5, W.shape[1] // 5
+    A, F = 5, spec.n_features  # = W.shape[1] // 5
     kb = base if base is not None else KnowledgeBase(A, F, fingerprint, cfg.gsom, seed=cfg.seed)
     t_kb = time.perf_counter()
     if len(W) and kb.is_empty:
@@ -226,7 +275,8 @@ def run_robot_study(cfg: RobotStudyConfig, out_dir: str | Path, workers: int = 2
                 f"{s}:{r}") for s in cfg.strategies for r in range(cfg.runs)] if len(W) else []
     results = run_jobs(jobs, out, workers=workers, progress=progress, desc="target runs", backend=backend)
     summary = report_robot.write_report(cfg, out, layout, names, explored, kb, jobs, results)
-    summary.update({"wall_time_s": round(time.perf_counter() - t0, 2), "kb_build_s": round(t_kb, 2),
+    summary.update({"representation": cfg.representation, "n_features": spec.n_features,
+                    "feature_fingerprint": fingerprint, "wall_time_s": round(time.perf_counter() - t0, 2), "kb_build_s": round(t_kb, 2),
                     "workers": workers, "backend": backend, "kb_in": None if kb_in is None else str(kb_in)})
     report_robot.write_summary(out, summary)
     return summary

@@ -1,0 +1,117 @@
+"""agents/features.py: conjunctive tile coding ("tiles", S&B §9.5.4) and the robot's three representations."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+from hypothesis.extra.numpy import arrays
+
+from agents.features import ROBOT_REPRESENTATIONS, Dimension, FeatureSpec
+
+TILES = FeatureSpec.robot_tiles()
+
+
+def _shared(spec, a, b) -> int:
+    return len(set(spec.state_indices(a)) & set(spec.state_indices(b)))
+
+
+def test_the_robot_specs_have_their_documented_sizes():
+    assert TILES.n_features == 3 + 8 * 11 * 11 * 8 == 7747 and TILES.tiles_per_tiling == 968
+    assert FeatureSpec.robot_tabular().n_features == 18 * 18 * 8
+    assert FeatureSpec.robot("bins") == FeatureSpec.paper_robot()
+    sizes = {r: FeatureSpec.robot(r).n_features for r in ROBOT_REPRESENTATIONS}
+    assert sizes == {"bins": 803, "tiles": 7747, "tabular": 2592}
+    with pytest.raises(ValueError, match="representation"):
+        FeatureSpec.robot("rbf")
+
+
+def test_old_fingerprints_are_unchanged():
+    """Saved knowledge bases and goldens refer to these: the tile fields must not enter onehot/tabular."""
+    assert FeatureSpec.paper_robot().fingerprint == "990267a161b23d61"
+    assert FeatureSpec.paper_2d().fingerprint == "8736af43bf6f5595"
+    assert "n_tilings" not in FeatureSpec.paper_2d(kind="tabular").to_dict()
+
+
+@settings(max_examples=60, deadline=None)
+@given(arrays(np.float64, (8, 3), elements=st.floats(-10, 10)))
+def test_exactly_one_tile_per_tiling_and_the_bits_first(S):
+    idx = TILES.active_indices(S)
+    assert idx.shape == (8, 8)
+    blocks = (idx - 3) // TILES.tiles_per_tiling  # tiling i owns block i
+    np.testing.assert_array_equal(blocks, np.broadcast_to(np.arange(8), (8, 8)))
+    Phi = TILES.encode_batch(S, np.tile([1.0, 0.0, 1.0], (8, 1)))
+    np.testing.assert_array_equal(Phi.sum(axis=1), 8 + 2)
+    np.testing.assert_array_equal(Phi[:, :3], np.tile([1.0, 0.0, 1.0], (8, 1)))
+
+
+def test_neighbours_share_most_tiles_far_states_none():
+    s = [0.83, 0.91, 0.4]
+    near = [0.83 + 0.01, 0.91, 0.4]  # 1 cm: under half a tiling's resolution (18/8 = 2.25 cm)
+    assert _shared(TILES, s, near) >= 7
+    assert 0 < _shared(TILES, s, [0.83 + 0.09, 0.91, 0.4]) < 8  # half a tile: some, not all
+    assert _shared(TILES, s, [0.83 + 0.19, 0.91, 0.4]) == 0  # more than a tile width apart
+    assert _shared(TILES, s, [0.83, 0.91, 0.4 + math.pi]) == 0  # facing the other way
+    # sharing falls off with distance, about linearly (the tilings' offsets are spread evenly)
+    counts = [_shared(TILES, s, [0.83 + d, 0.91, 0.4]) for d in np.arange(0, 0.19, 0.0225)]
+    assert counts[0] == 8 and all(a >= b for a, b in zip(counts, counts[1:])) and counts[-1] <= 1
+
+
+def test_offsets_are_asymmetric_as_in_sutton_barto():
+    """Tiling i is shifted by i·(1, 3, 5)/n of a tile (mod 1): every tiling is distinct on every axis."""
+    _, shift, _ = TILES._tiles
+    shift = np.asarray(shift)
+    np.testing.assert_allclose(shift[1], [1 / 8, 3 / 8, 5 / 8])
+    np.testing.assert_allclose(shift[3], [3 / 8, 1 / 8, 7 / 8])  # 9 mod 8, 15 mod 8
+    for j in range(3):
+        assert len(set(shift[:, j])) == 8
+
+
+def test_periodic_heading_wraps():
+    a, b = [0.5, 0.5, math.pi - 1e-6], [0.5, 0.5, -math.pi + 1e-6]
+    assert _shared(TILES, a, b) >= 7
+    assert TILES.state_indices([0.5, 0.5, 0.3]) == TILES.state_indices([0.5, 0.5, 0.3 + 4 * math.pi])
+    # x is not periodic: the two ends of the arena share nothing
+    assert _shared(TILES, [0.001, 0.5, 0.0], [1.799, 0.5, 0.0]) == 0
+
+
+def test_scalar_encoder_equals_the_vectorised_one():
+    rng = np.random.default_rng(1)
+    S = np.c_[rng.uniform(-0.2, 2.0, 2000), rng.uniform(-0.2, 2.0, 2000), rng.uniform(-8, 8, 2000)]
+    S[::7, 0] = 1.8
+    S[1::7, 2] = math.pi
+    S[2::7, 2] = -math.pi
+    for spec in (TILES, FeatureSpec.robot_tiles(hash_size=1000), FeatureSpec.paper_robot(), FeatureSpec.robot_tabular()):
+        ref = spec.active_indices(S)
+        fast = np.array([spec.state_indices(x) for x in S.tolist()])
+        np.testing.assert_array_equal(fast, ref)
+        assert ref.min() >= 0 and ref.max() < spec.n_features
+
+
+def test_hashing_folds_into_the_given_size():
+    h = FeatureSpec.robot_tiles(hash_size=1024)
+    assert h.n_features == 3 + 1024
+    S = np.random.default_rng(2).uniform([0, 0, -3], [1.8, 1.8, 3], (500, 3))
+    idx = h.active_indices(S)
+    assert idx.min() >= 3 and idx.max() < 1027
+    assert len(np.unique(idx)) > 900  # spread over the table, not piled up
+    # mostly distinct within a state; a collision merges two tiles into one binary bit
+    Phi = h.encode_batch(S, np.zeros((500, 3)))
+    assert ((Phi.sum(axis=1) <= 8) & (Phi.sum(axis=1) >= 6)).all()
+
+
+def test_fingerprint_distinguishes_the_tile_parameters_and_round_trips():
+    specs = [TILES, FeatureSpec.robot_tiles(n_tilings=4), FeatureSpec.robot_tiles(tiles=12),
+             FeatureSpec.robot_tiles(heading_tiles=6), FeatureSpec.robot_tiles(hash_size=4096),
+             FeatureSpec.robot_tabular(), FeatureSpec.paper_robot()]
+    assert len({s.fingerprint for s in specs}) == len(specs)
+    for s in specs:
+        back = FeatureSpec.from_dict(s.to_dict())
+        assert back == s and back.fingerprint == s.fingerprint and back.n_features == s.n_features
+
+
+@pytest.mark.parametrize("bad", [dict(kind="onehot", n_tilings=4), dict(kind="tabular", hash_size=10),
+                                 dict(kind="tiles", n_tilings=0), dict(kind="tiles", hash_size=-1)])
+def test_bad_tile_parameters_are_refused(bad):
+    with pytest.raises(ValueError):
+        FeatureSpec((Dimension("x", 0, 1, 4),), **bad)
