@@ -11,7 +11,8 @@ from agents.knowledge_base import KnowledgeBase, KnowledgeBaseError
 from evobot_sim.cli import main
 from evobot_sim.experiments.robot_study import STRATEGIES, RobotStudyConfig, _target_job, run_robot_study
 
-TINY = replace(RobotStudyConfig(), explore_s=200.0, runs=1, run_s=15.0, physics="fast", targets=("T1", "T2"))
+TINY = replace(RobotStudyConfig(), explore_s=200.0, runs=1, run_s=15.0, physics="fast", targets=("T1", "T2"),
+               source_starts=2, source_horizon_s=5.0, arena_poses=300)
 TILES = replace(TINY, representation="tiles", targets=("T1",), strategies=("epsilon_greedy", "som_advice", "som_advice_zero"))
 
 
@@ -39,6 +40,33 @@ def test_study_discovers_tasks_builds_a_kb_and_writes_the_report(study):
     assert on_disk["results"]["T1"]["epsilon_greedy"]["advice_share"] == 0.0
     assert on_disk["results"]["T1"]["greedy"]["advice_share"] == 0.0  # the ε = 0 control ran too
     assert on_disk["results"]["T1"]["som_advice"]["advice_share"] > 0.3  # ε = 0.7 of the steps are advised
+
+
+def test_study_runs_the_arena_and_source_checks_and_saves_the_source_weights(study):
+    out, s = study
+    assert 0.0 < s["arena_check"]["close_share"] < 1.0 and s["arena_check"]["layout"].endswith("evobot.toml")
+    src = s["source_check"]
+    assert set(src["tasks"]) == set(s["source_tasks"]) and isinstance(src["transfer_evaluable"], bool)
+    for f in ("arena_check.png", "arena_check.csv", "source_check.png", "source_check.csv", "source_weights.npz"):
+        assert (out / f).stat().st_size > 0, f
+    with np.load(out / "source_weights.npz") as z:  # the learned source weights, not the SOM nodes
+        assert [str(n) for n in z["names"]] == list(s["source_tasks"]) and z["weights"].shape == (len(s["source_tasks"]), 5 * 803)
+        assert str(z["fingerprint"]) == KnowledgeBase.load(out / "knowledge_base.npz").fingerprint
+        kb = KnowledgeBase.load(out / "knowledge_base.npz")
+        assert not any(np.array_equal(w, n) for w in z["weights"] for n in kb.nodes)
+
+
+def test_a_short_run_is_the_first_part_of_a_long_one(study):
+    """Issue 8's budgets: nothing in a target run depends on its length, so 300 s is the start of 600 s."""
+    out, _ = study
+    kb = str(out / "knowledge_base.npz")
+    c = replace(TINY, targets=("T1",))
+    short = _target_job(c.to_dict(), "som_advice", 0, kb, "x")
+    long = _target_job(replace(c, run_s=2 * c.run_s).to_dict(), "som_advice", 0, kb, "x")
+    n = short["rewards"].shape[1]
+    assert long["rewards"].shape[1] == 2 * n and np.isfinite(long["rewards"]).all()
+    assert np.array_equal(short["rewards"][0], long["rewards"][0, :n])
+    assert short["rewards"][0].sum() == short["return"][0]  # the per-step log is what the return sums
 
 
 def test_results_do_not_depend_on_the_worker_count(study, tmp_path):

@@ -26,15 +26,18 @@ from dataclasses import replace
 from agents.features import ROBOT_REPRESENTATIONS
 
 from ..errors import InputError
+from ..experiments import source_check
 from ..experiments.robot_study import DEFAULT_STRATEGIES, STRATEGIES
 
-DEMO = dict(explore_s=1800.0, runs=4, run_s=300.0, physics="fast")
+DEMO = dict(explore_s=1800.0, runs=4, run_s=300.0, physics="fast", source_starts=10, arena_poses=2000)
 
 
 def _add_common(p) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=2, help="processes (default 2); results do not depend on it")
     p.add_argument("--epsilon", type=float, default=0.7)
+    p.add_argument("--arena", default="evobot",
+                   help="arena layout: a name in arena/ (evobot, evobot_open) or a .toml file (default: evobot)")
     p.add_argument("--kb", default=None, help="start from this saved knowledge base (.npz) instead of an empty one")
     p.add_argument("--localization", choices=("tracked", "evobot"), default="tracked",
                    help="EKF profile: 'tracked' (position fixes) or 'evobot' (the real sensors only; drifts)")
@@ -72,7 +75,7 @@ def run(args) -> int:
         raise InputError(f"--workers must be >= 1, got {args.workers}")
     if not 0.0 <= args.epsilon <= 1.0:
         raise InputError(f"--epsilon must lie in [0, 1], got {args.epsilon}")
-    cfg = replace(RobotStudyConfig(), seed=args.seed, epsilon=args.epsilon,
+    cfg = replace(RobotStudyConfig(), seed=args.seed, epsilon=args.epsilon, arena=args.arena,
                   localization=args.localization, representation=args.representation)
     if not args.full:
         cfg = replace(cfg, **DEMO)
@@ -94,4 +97,8 @@ def run(args) -> int:
         cells = "  ".join(f"{s}: {v['mean_return']:8.0f} ± {v['ci95']:.0f}" for s, v in row.items())
         print(f"  {target}  {cells}")
     print(f"  {summary['paper']}")
+    print(f"  arena check: {summary['arena_check']['line']}")
+    src = summary["source_check"]
+    for line in (source_check.lines(src) if "tasks" in src else [f"source-policy check: {src['verdict']}"]):
+        print(f"  {line}")
     return 0

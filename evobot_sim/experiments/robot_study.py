@@ -87,6 +87,11 @@ class RobotStudyConfig:
     localization: str = "tracked"  # fitted profiles (issue 7): "tracked" (position fixes) or "evobot" (drifts)
     control_hz: float = 3.0
     representation: str = "bins"  # "bins" (paper), "tiles" or "tabular" (issue 8)
+    # issue 8's checks, run after the exploration: frozen greedy source policies vs random
+    # weights (source_check.py) and the share of poses that count as "close" (arena_check.py)
+    source_starts: int = 20
+    source_horizon_s: float = 60.0
+    arena_poses: int = 5000
     # engine "dense": the one "auto" picks for the 803 bins anyway (same numbers); for the larger tile and
     # tabular vectors Watkins' cuts after most exploratory steps make the deferred engine flush every weight
     # of the task anyway, 2-3x slower than dense here (evobot-sim bench env --representation ...)
@@ -172,6 +177,7 @@ class _RobotTask:
 
     def __init__(self, env, seed: int):
         self.env, self._seed, self._info = env, seed, None
+        self.rewards: list[float] = []  # every step's reward, in order (the budget windows of issue 8)
 
     def reset(self, rng, mask):
         _, self._info = self.env.reset(seed=self._seed)
@@ -182,6 +188,7 @@ class _RobotTask:
 
     def step(self, actions):
         _, r, term, _, self._info = self.env.step(int(actions[0]))
+        self.rewards.append(r)
         return np.array([[r]]), np.array([[term]])
 
 
@@ -194,7 +201,8 @@ def _target_job(cfg: dict, strategy: str, run: int, kb_path: str, kb_sha: str) -
     out = {"return": np.zeros(len(c.targets)), "goals": np.zeros(len(c.targets), np.int64),
            "advice_share": np.zeros(len(c.targets)), "winner_cos": np.full(len(c.targets), np.nan),
            "advice_differs_share": np.full(len(c.targets), np.nan), "steps": np.zeros(len(c.targets), np.int64),
-           "curve": np.full((len(c.targets), n), np.nan), "kb_nodes": np.zeros(len(c.targets), np.int64)}
+           "curve": np.full((len(c.targets), n), np.nan), "rewards": np.full((len(c.targets), n), np.nan),
+           "kb_nodes": np.zeros(len(c.targets), np.int64)}
     qcfg = dataclasses.replace(c.qlambda, init="zeros") if strategy in ZERO_INIT else c.qlambda
     for k, target in enumerate(c.targets):
         env = _env(c, target, n)  # a fresh PyBullet world for every target of every run
@@ -203,7 +211,9 @@ def _target_job(cfg: dict, strategy: str, run: int, kb_path: str, kb_sha: str) -
             explore = SOMAdvice(kb, c.epsilon, winner=c.winner)
         else:
             explore = EpsilonGreedy(0.0 if strategy == "greedy" else c.epsilon)
-        log = learn(_RobotTask(env, int(rng.integers(2**31))), learner, 0, explore, n, rng, max_steps=n, step_budget=n)
+        task = _RobotTask(env, int(rng.integers(2**31)))
+        log = learn(task, learner, 0, explore, n, rng, max_steps=n, step_budget=n)
+        out["rewards"][k, :len(task.rewards)] = task.rewards
         env.close()
         used = log.steps[0] > 0
         out["return"][k] = log.returns[0, used].sum()
@@ -270,6 +280,8 @@ def run_robot_study(cfg: RobotStudyConfig, out_dir: str | Path, workers: int = 2
     t_kb = time.perf_counter() - t_kb
     kb_path = out / "knowledge_base.npz"
     kb.save(kb_path)
+    _save_source_weights(out / "source_weights.npz", W, names, patterns, cfg, fingerprint)
+    checks = _checks(cfg, out, layout, W, names, workers, progress)
     kb_sha = hashlib.sha256(kb_path.read_bytes()).hexdigest()[:16]  # jobs are keyed by the KB they use
     jobs = [Job(_target_job, {"cfg": cfg.to_dict(), "strategy": s, "run": r, "kb_path": str(kb_path), "kb_sha": kb_sha},
                 f"{s}:{r}") for s in cfg.strategies for r in range(cfg.runs)] if len(W) else []
@@ -278,5 +290,40 @@ def run_robot_study(cfg: RobotStudyConfig, out_dir: str | Path, workers: int = 2
     summary.update({"representation": cfg.representation, "n_features": spec.n_features,
                     "feature_fingerprint": fingerprint, "wall_time_s": round(time.perf_counter() - t0, 2), "kb_build_s": round(t_kb, 2),
                     "workers": workers, "backend": backend, "kb_in": None if kb_in is None else str(kb_in)})
+    summary.update(checks)
     report_robot.write_summary(out, summary)
     return summary
+
+
+def _save_source_weights(path: Path, W, names, patterns, cfg: RobotStudyConfig, fingerprint: str) -> None:
+    """The source tasks' learned weights (not the SOM nodes), for ``evobot-sim source-check --weights``."""
+    import io
+
+    from agents.atomic_io import atomic_write_bytes
+
+    buf = io.BytesIO()
+    np.savez(buf, weights=np.asarray(W), names=np.array(names, dtype=str), patterns=np.asarray(patterns),
+             arena=np.array(cfg.arena), representation=np.array(cfg.representation), fingerprint=np.array(fingerprint))
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def _checks(cfg: RobotStudyConfig, out: Path, layout, W, names, workers: int, progress: bool) -> dict:
+    """Issue 8's arena check and source-policy check, written into the report folder; their summary entries."""
+    from ..arena_check import close_share, write_arena_report
+    from .source_check import source_policy_check, write_source_report
+
+    chk = close_share(layout, n_poses=cfg.arena_poses, seed=cfg.seed)
+    write_arena_report([chk], out)
+    arena = {k: v for k, v in chk.to_dict().items() if k not in ("grid_close", "grid_count")}
+    arena["line"] = chk.line()
+    goals = {g.name for g in layout.goals}
+    keep = [k for k, n in enumerate(names) if n in goals]  # a combined pattern ("S1+S2") is no goal
+    if not keep:
+        return {"arena_check": arena, "source_check": {"verdict": "no source task to check", "transfer_evaluable": False}}
+    src = source_policy_check(W[keep], [names[k] for k in keep], arena=cfg.arena, n_starts=cfg.source_starts,
+                              horizon_s=cfg.source_horizon_s, seed=cfg.seed,
+                              env_kwargs=dict(physics=cfg.physics, control_hz=cfg.control_hz,
+                                              localization_profile=cfg.localization, representation=cfg.representation),
+                              workers=workers, progress=progress, folder=out)
+    write_source_report(src, out)
+    return {"arena_check": arena, "source_check": {k: v for k, v in src.items() if k != "episodes"}}
