@@ -24,6 +24,7 @@ COMMAND_MODULES = [
     "evobot_sim.commands.render",
     "evobot_sim.commands.calibrate",
     "evobot_sim.commands.check",
+    "evobot_sim.commands.ablation",
 ]
 
 

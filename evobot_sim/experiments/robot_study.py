@@ -165,7 +165,7 @@ def _explore_job(cfg: dict) -> dict:
         phi = phi_next
     env.close()
     learner.check_finite()
-    W = learner.W[0].reshape(learner.T, -1)
+    W = learner.W[0].reshape(learner.T, A * F)  # (0, A·F) when no task was discovered
     return {"weights": W, "patterns": patterns, "seen_at": np.array(seen_at).reshape(-1, 3),
             "n_clusters": clusters.n_clusters, "steps": n}
 

@@ -1,0 +1,72 @@
+"""The robot ablation of issue 8 at a tiny scale: grid, budgets as windows of one run, checks, workers, bad input."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from agents.features import FeatureSpec
+from agents.knowledge_base import KnowledgeBase
+from evobot_sim.cli import main
+from evobot_sim.experiments.robot_ablation import AblationConfig, run_ablation, windows
+
+TINY = AblationConfig(representations=("bins", "tiles"), arenas=("evobot_open",), runs=2, budgets_s=(5.0, 10.0),
+                      explore_s=200.0, source_starts=2, source_horizon_s=5.0, arena_poses=300)
+
+
+@pytest.fixture(scope="module")
+def grid(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ablation")
+    return out, run_ablation(TINY, out, workers=2, progress=False)
+
+
+def test_windows_are_returns_per_100_s_of_the_first_all_and_last_part():
+    r = np.array([[-10.0] * 6 + [100.0] * 3])  # 9 steps at 3 Hz = 3 s
+    w = windows(r, hz=3.0, first_s=1.0)  # windows of 3 steps = 1 s
+    assert w["first"][0] == pytest.approx(-30 * 100) and w["last"][0] == pytest.approx(300 * 100)
+    assert w["all"][0] == pytest.approx((-60 + 300) / 3 * 100)
+
+
+def test_grid_writes_one_row_per_cell_strategy_and_target(grid):
+    out, s = grid
+    for f in ("ablation.png", "ablation.csv", "arena_check.png", "arena_check.csv", "summary.json"):
+        assert (out / f).stat().st_size > 0, f
+    rows = list(csv.DictReader((out / "ablation.csv").open()))
+    assert len(rows) == len(TINY.cells) * len(TINY.strategies) * len(TINY.targets)
+    assert {r["strategy"] for r in rows} == {"epsilon_greedy", "som_advice", "greedy"}
+    assert all(int(r["runs"]) == TINY.runs for r in rows)
+    # a step earns at least -100: per 100 s that is at most -100 * 300 below zero
+    assert all(-30_000 <= float(r["return_per_100s_first_5s"]) <= 30_000 for r in rows)
+    assert json.loads((out / "summary.json").read_text())["config"]["budgets_s"] == [5.0, 10.0]
+    assert 0 < s["arena_check"]["evobot_open"]["close_share"] < 1
+
+
+def test_each_cell_has_its_own_representation_kb_and_source_check(grid):
+    out, s = grid
+    for rep in TINY.representations:
+        cell = out / "cells" / f"evobot_open-{rep}"
+        kb = KnowledgeBase.load(cell / "knowledge_base.npz")
+        assert kb.fingerprint == FeatureSpec.robot(rep, size=1.8, n_env=3).fingerprint
+        src = s["source_check"][f"evobot_open-{rep}"]
+        assert isinstance(src["transfer_evaluable"], bool) and src["verdict"]
+        if src["tasks"]:
+            assert (cell / "source_check.csv").stat().st_size > 0
+            for t in src["tasks"].values():
+                assert 0 <= t["stored_reach"] <= 1 and 0 <= t["random_reach"] <= 1
+    bins, tiles = (s["returns_per_100s"][f"evobot_open-{r}:epsilon_greedy:T1"] for r in TINY.representations)
+    assert bins != tiles  # the representation really changes the learner (same seeds otherwise)
+
+
+def test_results_are_identical_with_one_and_two_workers(grid, tmp_path):
+    out, s2 = grid
+    s1 = run_ablation(TINY, tmp_path, workers=1, progress=False)
+    assert json.dumps(s1["returns_per_100s"], sort_keys=True) == json.dumps(s2["returns_per_100s"], sort_keys=True)
+    assert (tmp_path / "ablation.csv").read_text() == (out / "ablation.csv").read_text()
+
+
+def test_bad_budgets_are_one_line_and_exit_2(tmp_path, capsys):
+    assert main(["ablation", "--out", str(tmp_path), "--budgets", "600", "300"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "budgets" in err[0]
+    assert not any(tmp_path.iterdir())  # nothing was written
