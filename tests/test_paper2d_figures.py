@@ -35,16 +35,27 @@ def out(tmp_path_factory):
     return tmp_path_factory.mktemp("figures")
 
 
+WITH_GREEDY = replace(TINY, strategies=("epsilon_greedy", "som_advice", "greedy"))
+
+
 def test_returns_and_sweep_share_jobs(out):
-    s = figures2d.fig_returns(TINY, out, workers=2, progress=False)
+    s = figures2d.fig_returns(WITH_GREEDY, out, workers=2, progress=False)
     r = check_files(out, "returns", s)
-    assert len(r) == 2 * TINY.episodes and {x["strategy"] for x in r} == {"epsilon_greedy", "som_advice"}
+    by_axis = {a: [x for x in r if x["axis"] == a] for a in ("episode", "steps")}
+    assert len(by_axis["episode"]) == 3 * TINY.episodes and len(by_axis["steps"]) == 3 * 100
+    assert {x["strategy"] for x in r} == {"epsilon_greedy", "som_advice", "greedy"}
     assert s["task"] == "task5" and s["position"] == 5 and s["learning_order"][0] == "task1"
+    assert {"auc_som_minus_egreedy", "auc_som_minus_greedy"} <= set(s)
+    assert s["behaviour"]["greedy"]["random_share"] == 0.0 and s["behaviour"]["epsilon_greedy"]["random_share"] > 0
+    assert s["behaviour"]["som_advice"]["total_env_steps"] > 0
     n_jobs = len(list((out / "jobs").iterdir()))
-    sw = figures2d.fig_sweep(replace(TINY, epsilons=(0.3, 1.0)), out, workers=2, progress=False)
+    sw = figures2d.fig_sweep(replace(WITH_GREEDY, epsilons=(0.3, 1.0)), out, workers=2, progress=False)
     r = check_files(out, "sweep", sw)
-    assert len(r) == 5 * 2 * 2 and set(sw["auc_som_minus_egreedy"]["task5"]) == {"0.3", "1.0"}
-    assert len(list((out / "jobs").iterdir())) == n_jobs + 2  # ε = 0.3 came from the returns figure
+    assert len(r) == 5 * 2 * 3 and set(sw["auc_som_minus_egreedy"]["task5"]) == {"0.3", "1.0"}
+    # ε = 0.3 came from the returns figure, and the greedy control is one job for every ε
+    assert len(list((out / "jobs").iterdir())) == n_jobs + 2
+    g = [x for x in r if x["strategy"] == "greedy" and x["task"] == "task5"]
+    assert g[0]["auc_mean"] == g[1]["auc_mean"] and int(g[0]["total_env_steps"]) > 0
 
 
 def test_som_map_and_advice(out):
@@ -60,9 +71,21 @@ def test_som_map_and_advice(out):
 def test_ppr(out):
     s = fig_ppr(PPRConfig(study=TINY, source_episodes=2), out, workers=2, progress=False)
     r = check_files(out, "ppr", s)
-    assert {x["strategy"] for x in r} == {"ppr", "som_advice", "epsilon_greedy"} and len(r) == 3 * TINY.episodes
+    assert {x["strategy"] for x in r} == {"ppr", "som_advice", "epsilon_greedy"}
+    assert len([x for x in r if x["axis"] == "episode"]) == 3 * TINY.episodes
+    assert len([x for x in r if x["axis"] == "steps"]) == 3 * 100
+    assert s["behaviour"]["som_advice"]["advice_share"] > 0 and s["behaviour"]["ppr"]["advice_share"] == 0
     assert s["config"]["psi"] == 1.0 and s["config"]["nu"] == 0.95 and s["config"]["delta_tau"] == 0.05
     assert 0.0 <= s["reuse_share_ppr"] <= 1.0 and s["kb_nodes"] >= 4
+
+
+def test_ppr_with_greedy_control(out):
+    from evobot_sim.experiments.ppr2d import PPR_STRATEGIES
+
+    s = fig_ppr(PPRConfig(study=TINY, source_episodes=2, strategies=PPR_STRATEGIES), out, workers=2, progress=False)
+    r = check_files(out, "ppr", s)
+    assert {x["strategy"] for x in r} == {"ppr", "som_advice", "epsilon_greedy", "greedy"}
+    assert s["behaviour"]["greedy"]["random_share"] == 0.0 and "auc_som_minus_greedy" in s
 
 
 def test_scaling(out):

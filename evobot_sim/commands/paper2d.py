@@ -7,12 +7,13 @@ common runs.  Defaults are small (about a minute on 2 cores); ``--full`` is the 
 scale (10 runs x 1000 episodes, 1000 tasks for the scaling figure).
 
   som-map    fig. 1  the SOM after all tasks (linear FA, or --features tabular)
-  returns    fig. 2  task 5 at ε = 0.3: SOM advice vs ε-greedy, mean ± std
+  returns    fig. 2  task 5 at ε = 0.3: SOM advice vs ε-greedy vs greedy, vs episodes and steps
   advice     fig. 3  cosine of the SOM winner and its index vs interactions
-  sweep      fig. 4  every task x ε in {0.1, 0.3, 0.5, 1.0} x both strategies
-  ppr        fig. 5  PPR vs SOM advice on task 5 (library/KB from tasks 1-4)
+  sweep      fig. 4  every task x ε in {0.1, 0.3, 0.5, 1.0} x SOM advice, ε-greedy, greedy
+  ppr        fig. 5  PPR vs SOM advice vs ε-greedy vs greedy on task 5 (library/KB from tasks 1-4)
   scaling    fig. 6  SOM nodes needed to store many tasks, several G_T
   growth     fig. 7  e_a_max and its derivative vs N (square growth)
+  controls   issue 6: task 5 at ε = 0.3 with greedy, zero-init, unrelated-KB and never-cut-trace controls
   regenerate-goldens   rewrite tests/golden/*.csv and print what changed
 """
 
@@ -32,6 +33,7 @@ SMALL = {
     "advice": dict(runs=1, episodes=40, max_steps=2000),
     "sweep": dict(runs=3, episodes=12, max_steps=1000),
     "ppr": dict(runs=4, episodes=30, max_steps=2000),
+    "controls": dict(runs=3, episodes=10, max_steps=500),
 }
 FULL = {
     "som-map": dict(runs=1, episodes=1000),
@@ -39,10 +41,17 @@ FULL = {
     "advice": dict(runs=1, episodes=1000),
     "sweep": dict(runs=10, episodes=1000),
     "ppr": dict(runs=10, episodes=1000),
+    "controls": dict(runs=10, episodes=1000),
 }
+#: the learning figures' strategies: the paper's two and the greedy control (issue 6)
+FIGURE_STRATEGIES = ("epsilon_greedy", "som_advice", "greedy")
 PPR_SOURCE_EPISODES = {False: 30, True: 1000}
 SCALING = {False: dict(n_tasks=40, steps=3000), True: dict(n_tasks=1000, steps=10_000)}
-FIGURES = ("som-map", "returns", "advice", "sweep", "ppr", "scaling", "growth")
+FIGURES = ("som-map", "returns", "advice", "sweep", "ppr", "scaling", "growth", "controls")
+#: figures built on the 2D study's config (--runs/--episodes/--max-steps), and those with --order / --epsilon
+STUDY_FIGURES = ("som-map", "returns", "advice", "sweep", "ppr", "controls")
+ORDER_FIGURES = ("som-map", "returns", "advice", "sweep", "controls")
+EPSILON_FIGURES = ("som-map", "returns", "advice", "ppr", "controls")
 
 
 def register(sub) -> None:
@@ -60,14 +69,14 @@ def register(sub) -> None:
         f.add_argument("--backend", choices=("process", "ray"), default="process")
         f.add_argument("--json", action="store_true", help="print the JSON summary on stdout")
         f.add_argument("--no-progress", action="store_true")
-        if name in ("som-map", "returns", "advice", "sweep", "ppr"):
+        if name in STUDY_FIGURES:
             f.add_argument("--episodes", type=int, default=None, help="episodes per task (overrides the scale)")
             f.add_argument("--runs", type=int, default=None, help="independent runs (overrides the scale)")
             f.add_argument("--max-steps", type=int, default=None, help="step cap per episode (paper: 10000)")
-        if name in ("som-map", "returns", "advice", "sweep"):
+        if name in ORDER_FIGURES:
             f.add_argument("--order", choices=("paper", "discovery"), default="paper",
                            help="learning order: the layout's task1..task5 (default) or discovery order")
-        if name in ("som-map", "returns", "advice", "ppr"):
+        if name in EPSILON_FIGURES:
             f.add_argument("--epsilon", type=float, default=0.3)
         if name == "som-map":
             f.add_argument("--features", choices=("onehot", "tabular"), default="onehot")
@@ -101,6 +110,8 @@ def _study(args):
         if not 0.0 <= args.epsilon <= 1.0:
             raise InputError(f"--epsilon must lie in [0, 1], got {args.epsilon}")
         kw["epsilon"] = args.epsilon
+    if args.figure in ("returns", "sweep"):
+        kw["strategies"] = FIGURE_STRATEGIES
     if args.figure == "som-map":
         kw["features"] = args.features
         kw["bins"] = args.bins or (30 if args.features == "tabular" else 100)
@@ -131,12 +142,16 @@ def run(args) -> int:
             kw["thresholds"] = tuple(args.thresholds)
         summary = fig_scaling(ScalingConfig(**kw), out, **common)
     elif fig == "ppr":
-        from ..experiments.ppr2d import PPRConfig, fig_ppr
+        from ..experiments.ppr2d import PPR_STRATEGIES, PPRConfig, fig_ppr
 
         n_src = args.source_episodes or PPR_SOURCE_EPISODES[args.full]
         if n_src < 1:
             raise InputError(f"--source-episodes must be >= 1, got {n_src}")
-        summary = fig_ppr(PPRConfig(study=_study(args), source_episodes=n_src), out, **common)
+        summary = fig_ppr(PPRConfig(study=_study(args), source_episodes=n_src, strategies=PPR_STRATEGIES), out, **common)
+    elif fig == "controls":
+        from ..experiments.controls2d import ControlsConfig, run_controls
+
+        summary = run_controls(ControlsConfig(study=_study(args)), out, **common)
     else:
         from ..experiments import figures2d
 

@@ -6,6 +6,13 @@ figures sharing a folder and a config reuse each other's runs) and writes
 config, task order, statistics, versions, wall time) through
 :func:`~evobot_sim.experiments.report2d.write_figure`.
 
+Issue 6 (controls the paper left out): figures 2 and 4 plot every strategy of
+``cfg.strategies`` — the CLI adds the greedy control (ε = 0) beside SOM advice and
+ε-greedy — and every return curve is drawn against episodes *and* against environment
+steps (each run's cumulative learning steps, :func:`~.report2d.on_step_grid`); the JSON
+reports, per strategy, total environment steps, the share of episodes ending at the step
+cap and the advice-differs share (:func:`~.report2d.behaviour`).
+
 Task order: the figures default to ``order="paper"`` (task1 … task5, the sequence the
 paper's claims are about: "task 1 … is the first task learned").  Discovery order is a
 lottery of the exploration seed here — with seed 0 task 5 is discovered *first* and then
@@ -17,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -25,12 +33,18 @@ from agents.similarity import cosine_to_rows
 
 from .. import plots
 from .paper2d import Paper2DConfig, run_sequences
-from .report2d import mean_ci95, paired_auc, write_figure
+from .report2d import behaviour, mean_ci95, on_step_grid, paired_auc, step_grid, write_figure
 
-__all__ = ["fig_som_map", "fig_returns", "fig_advice", "fig_sweep", "SWEEP_EPSILONS"]
+__all__ = ["fig_som_map", "fig_returns", "fig_advice", "fig_sweep", "SWEEP_EPSILONS", "curve_panels"]
 
 SWEEP_EPSILONS = (0.1, 0.3, 0.5, 1.0)
-_LABEL = {"epsilon_greedy": "ε-greedy", "som_advice": "SOM advice", "ppr": "PPR"}
+_LABEL = {"epsilon_greedy": "ε-greedy", "som_advice": "SOM advice", "ppr": "PPR", "greedy": "greedy (ε = 0)",
+          "epsilon_greedy_zero": "ε-greedy, zero init", "som_advice_zero": "SOM advice, zero init",
+          "som_advice_unrelated": "SOM advice, KB of tasks 2+3",
+          "som_advice_never_cut": "SOM advice, never-cut traces",
+          "epsilon_greedy_never_cut": "ε-greedy, never-cut traces"}
+#: the short names of the comparisons in JSON keys
+_SHORT = {"epsilon_greedy": "egreedy", "greedy": "greedy", "ppr": "ppr"}
 
 
 def _header(cfg, names, t0) -> dict:
@@ -61,38 +75,72 @@ def fig_som_map(cfg: Paper2DConfig, out: str | Path, workers: int = 2, backend: 
                         + [f"cos_{n}" for n in names], rows, summary)
 
 
-def _curve_rows(x, label, runs):
-    mu, sd = np.nanmean(runs, axis=0), np.nanstd(runs, axis=0)
-    return [[int(x[e]), label, round(float(mu[e]), 6), round(float(sd[e]), 6), int(np.isfinite(runs[:, e]).sum())]
+def _curve_rows(x, label, runs, axis: str = "episode"):
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # columns without data are NaN rows
+        mu, sd = np.nanmean(runs, axis=0), np.nanstd(runs, axis=0)
+    return [[axis, int(x[e]), label, round(float(mu[e]), 6), round(float(sd[e]), 6), int(np.isfinite(runs[:, e]).sum())]
             for e in range(len(x))]
+
+
+CURVE_HEADER = ["axis", "x", "strategy", "mean_return", "std_return", "n_runs"]
+
+
+def curve_panels(curves: dict, title: str, ylabel: str = "average greedy return (100 starts x 100 steps)",
+                 grid_points: int = 100, labels: dict | None = None):
+    """Two panels: each (runs, episodes) curve vs episode and vs environment steps.
+
+    ``curves`` maps a strategy to ``(values, steps)``, both (runs, episodes).  The steps
+    panel samples each run on a common grid (:func:`~.report2d.on_step_grid`) and plots
+    mean ± std over the runs that have a value there.  ``labels`` overrides legend
+    labels per strategy.  Returns (fig, CSV rows).
+    """
+    fig, (a1, a2) = plots.plt.subplots(1, 2, figsize=(10.5, 3.6), sharey=True)
+    E = next(iter(curves.values()))[0].shape[1]
+    ep = np.arange(1, E + 1)
+    grid = step_grid([st for _, st in curves.values()], grid_points)
+    rows = []
+    for s, (vals, st) in curves.items():
+        label, colour = (labels or {}).get(s, _LABEL.get(s, s)), plots.COLOURS.get(s)
+        plots.curves(a1, ep, vals, label, colour)
+        rows += _curve_rows(ep, s, vals)
+        on_grid = on_step_grid(st, vals, grid)
+        plots.curves(a2, grid, on_grid, label, colour)
+        rows += _curve_rows(grid, s, on_grid, axis="steps")
+    a1.set(xlabel="episode", ylabel=ylabel)
+    a2.set(xlabel="environment steps (cumulative, per run; log scale)", xscale="log")
+    fig.suptitle(title, fontsize=9)
+    a1.legend(fontsize=7, loc="lower right")
+    return fig, rows
 
 
 def fig_returns(cfg: Paper2DConfig, out: str | Path, workers: int = 2, backend: str = "process",
                 progress: bool = True, task: str = "task5") -> dict:
-    """Figure 2: greedy evaluation return vs episode on ``task`` at ``cfg.epsilon``, SOM advice vs ε-greedy."""
+    """Figure 2: greedy evaluation return vs episode and vs steps on ``task`` at ``cfg.epsilon``, every strategy.
+
+    The summary has, per strategy, :func:`~.report2d.behaviour` (total steps, cap share,
+    advice-differs share) and, for SOM advice against each other strategy, the
+    difference of the per-run area under the evaluation curve and of the online return
+    (95% Welch CI): ``auc_som_minus_egreedy``, ``auc_som_minus_greedy``, ...
+    """
     t0 = time.perf_counter()
     cfg = dataclasses.replace(cfg, epsilons=())
     _, names, merged = run_sequences(cfg, out, workers, progress, backend)
     k = names.index(task)
-    ep = np.arange(1, cfg.episodes + 1)
-    fig, ax = plots.plt.subplots(figsize=(5.5, 3.6))
-    rows = []
-    for s in cfg.strategies:
-        ev = merged[s][cfg.epsilon]["evaluation"][k]
-        plots.curves(ax, ep, ev, _LABEL[s], plots.COLOURS.get(s))
-        rows += _curve_rows(ep, s, ev)
-    ax.set(xlabel="episode", ylabel="average greedy return (100 starts x 100 steps)",
-           title=f"{task} (learned {k + 1}. of {len(names)}), ε = {cfg.epsilon}, mean ± std of {cfg.runs} runs")
-    ax.title.set_fontsize(9)
-    ax.legend(fontsize=8)
+    ms = {s: merged[s][cfg.epsilon] for s in cfg.strategies}
+    fig, rows = curve_panels({s: (m["evaluation"][k], m["steps"][k]) for s, m in ms.items()},
+                             f"{task} (learned {k + 1}. of {len(names)}), ε = {cfg.epsilon}, mean ± std of {cfg.runs} runs")
     summary = _header(cfg, names, t0)
     summary["task"], summary["position"] = task, k + 1
-    if set(cfg.strategies) == {"som_advice", "epsilon_greedy"}:
-        sm, eg = merged["som_advice"][cfg.epsilon], merged["epsilon_greedy"][cfg.epsilon]
-        summary["auc_som_minus_egreedy"] = paired_auc(sm["evaluation"][k], eg["evaluation"][k])
-        summary["online_return_som_minus_egreedy"] = paired_auc(sm["returns"][k], eg["returns"][k])
-    return write_figure(Path(out), "returns", fig, ["episode", "strategy", "mean_return", "std_return", "n_runs"],
-                        rows, summary)
+    summary["behaviour"] = {s: behaviour(m, k) for s, m in ms.items()}
+    if "som_advice" in ms:
+        sm = ms["som_advice"]
+        for s in ms:
+            if s != "som_advice":
+                short = _SHORT.get(s, s)
+                summary[f"auc_som_minus_{short}"] = paired_auc(sm["evaluation"][k], ms[s]["evaluation"][k])
+                summary[f"online_return_som_minus_{short}"] = paired_auc(sm["returns"][k], ms[s]["returns"][k])
+    return write_figure(Path(out), "returns", fig, CURVE_HEADER, rows, summary)
 
 
 def fig_advice(cfg: Paper2DConfig, out: str | Path, workers: int = 2, backend: str = "process",
@@ -133,21 +181,25 @@ def fig_sweep(cfg: Paper2DConfig, out: str | Path, workers: int = 2, backend: st
     _, names, merged = run_sequences(cfg, out, workers, progress, backend)
     K, eps = len(names), cfg.eps_list
     fig, axes = plots.plt.subplots(1, K, figsize=(3.0 * K, 3.2), sharey=True, squeeze=False)
-    rows, table, online, steps = [], {}, {}, {}
+    rows, table, online, steps, others = [], {}, {}, {}, {}
     x = np.arange(len(eps))
+    width = 0.75 / max(1, len(cfg.strategies))
     for k, name in enumerate(names):
         ax = axes[0, k]
         for j, s in enumerate(cfg.strategies):
             stats = []
             for e in eps:
-                ev = merged[s][e]["evaluation"][k]
+                m = merged[s][e]
+                ev = m["evaluation"][k]
                 mu, hw = mean_ci95(np.nanmean(ev, axis=1))
                 fin = float(np.nanmean(ev[:, -max(1, cfg.episodes // 10):]))
                 stats.append((mu, hw))
-                rows.append([name, k + 1, e, s, round(mu, 4), round(hw, 4), round(fin, 4), ev.shape[0]])
+                b = behaviour(m, k)
+                rows.append([name, k + 1, e, s, round(mu, 4), round(hw, 4), round(fin, 4), ev.shape[0],
+                             b["total_env_steps"], b["share_at_step_cap"], b.get("advice_differs_share", 0.0)])
             mu, hw = np.array(stats).T
-            ax.errorbar(x + (j - 0.5) * 0.25, mu, yerr=hw, fmt="o", ms=4, capsize=3, label=_LABEL[s],
-                        color=plots.COLOURS.get(s))
+            ax.errorbar(x + (j - (len(cfg.strategies) - 1) / 2) * width, mu, yerr=hw, fmt="o", ms=4, capsize=3,
+                        label=_LABEL.get(s, s), color=plots.COLOURS.get(s))
         ax.set_xticks(x, [str(e) for e in eps])
         ax.set(title=f"{name} (learned {k + 1}.)", xlabel="ε")
         ax.title.set_fontsize(9)
@@ -157,11 +209,22 @@ def fig_sweep(cfg: Paper2DConfig, out: str | Path, workers: int = 2, backend: st
             online[name] = {str(e): paired_auc(sm[e]["returns"][k], eg[e]["returns"][k]) for e in eps}
             steps[name] = {str(e): paired_auc(sm[e]["steps"][k].astype(float), eg[e]["steps"][k].astype(float))
                            for e in eps}
+        if "som_advice" in cfg.strategies:
+            for s in cfg.strategies:
+                if s not in ("som_advice", "epsilon_greedy"):
+                    others.setdefault(f"auc_som_minus_{_SHORT.get(s, s)}", {})[name] = {
+                        str(e): paired_auc(merged["som_advice"][e]["evaluation"][k], merged[s][e]["evaluation"][k])
+                        for e in eps}
     axes[0, 0].set_ylabel("mean greedy return over episodes (95% CI)")
     axes[0, -1].legend(fontsize=8)
     # the figure plots the paper's greedy evaluation; the learning episodes' own (online)
     # returns and lengths are summarised too: they show what advice does to the behaviour
+    # figure 4 plots points, not curves: the equal-experience view is the CSV's and JSON's
+    # total environment steps, step-cap share and advice-differs share per task x ε x strategy
     summary = {**_header(cfg, names, t0), "epsilons": list(eps), "auc_som_minus_egreedy": table,
-               "online_return_som_minus_egreedy": online, "steps_per_episode_som_minus_egreedy": steps}
+               "online_return_som_minus_egreedy": online, "steps_per_episode_som_minus_egreedy": steps, **others,
+               "behaviour": {name: {str(e): {s: behaviour(merged[s][e], k) for s in cfg.strategies} for e in eps}
+                             for k, name in enumerate(names)}}
     return write_figure(Path(out), "sweep", fig, ["task", "position", "epsilon", "strategy", "auc_mean", "auc_ci95",
-                                                  "final_mean", "n_runs"], rows, summary)
+                                                  "final_mean", "n_runs", "total_env_steps", "share_at_step_cap",
+                                                  "advice_differs_share"], rows, summary)

@@ -14,6 +14,28 @@
 3. **Evaluation** after every episode: the greedy policy from 100 random starts for 100
    steps (the paper's protocol, batched in :meth:`KinematicWorld2D.evaluate_greedy`).
 
+Strategies (:data:`STRATEGIES`; the paper's two first, then the controls of issue 6 that
+the paper left out, appended so the first two keep their seeds and numbers):
+
+``epsilon_greedy``, ``som_advice``
+    the paper's baseline and Algorithm 2.
+``greedy``
+    ε = 0 with uniform-[0, 1) initial weights: the optimistic initial estimates make a
+    purely greedy learner explore on its own.  No knowledge base, batched like ε-greedy;
+    ε does not enter, so it is one job whatever ε (figure 4 shows it at every ε).
+``epsilon_greedy_zero``, ``som_advice_zero``
+    zero-initialised weights (``QLambdaConfig.init="zeros"``).  A zero target vector has
+    cosine 0 (Eq. 1, :mod:`agents.similarity`) to every node: the winner is then a tie
+    over all nodes, broken uniformly at random with the learning stream
+    (:class:`ZeroTieSOMAdvice`; the same rule as greedy ties).  This happens at the start of
+    each task's first episode; the weights are non-zero after the first −10 step.  The
+    first task's advice still comes from the random initial 2x2 map.
+``som_advice_unrelated``
+    the unrelated-knowledge control: SOM advice on ``control_target`` (task 5) from a
+    knowledge base built only from ``unrelated_sources`` (tasks 2 and 3): the same
+    sequence restricted to those tasks, sources first, then the target; the other tasks
+    are not learned (their arrays stay NaN/0).
+
 One *job* = one strategy × one ε × a chunk of runs, batched into one numpy computation;
 jobs run on a process pool (or Ray) and are cached on disk, so a killed study resumes.
 All hyperparameters are in :class:`Paper2DConfig`, printed into the JSON summary.
@@ -31,6 +53,7 @@ import numpy as np
 from agents.clustering import AdaptiveClustering
 from agents.episodes import learn
 from agents.exploration import EpsilonGreedy, SOMAdvice
+from agents.similarity import row_norms
 from agents.features import FeatureSpec
 from agents.gsom import GSOMConfig
 from agents.knowledge_base import KnowledgeBase
@@ -41,9 +64,19 @@ from ..world2d import KinematicWorld2D
 from .nav import EndMask, GoalNav
 from .runner import Job, run_jobs
 
-__all__ = ["Paper2DConfig", "discover_tasks", "run_sequences", "run_paper2d", "STRATEGIES", "LOGGED"]
+__all__ = ["Paper2DConfig", "discover_tasks", "run_sequences", "run_paper2d", "merge_results", "STRATEGIES",
+           "PAPER_STRATEGIES", "LOGGED", "ZeroTieSOMAdvice"]
 
-STRATEGIES = ("epsilon_greedy", "som_advice")
+#: the paper's two strategies (the default of :class:`Paper2DConfig`)
+PAPER_STRATEGIES = ("epsilon_greedy", "som_advice")
+#: every strategy; new ones go at the END (rng seeds use ``STRATEGIES.index``)
+STRATEGIES = PAPER_STRATEGIES + ("greedy", "epsilon_greedy_zero", "som_advice_zero", "som_advice_unrelated")
+#: strategies without a knowledge base: all tasks learned at once as independent agents
+BATCHED = ("epsilon_greedy", "greedy", "epsilon_greedy_zero")
+#: strategies whose learners start from zero weights
+ZERO_INIT = ("epsilon_greedy_zero", "som_advice_zero")
+#: strategies ε does not enter: one job (run at ε = 0) serves every ε
+EPS_FREE = ("greedy",)
 #: per-episode arrays of every job result, shape (K tasks, runs, episodes)
 LOGGED = ("evaluation", "returns", "steps", "advice", "advice_differs", "random", "reached", "winner_cos")
 
@@ -58,7 +91,7 @@ class Paper2DConfig:
     episodes: int = 1000
     epsilon: float = 0.3
     epsilons: tuple[float, ...] = ()  # several ε (figure 4); empty = (epsilon,)
-    strategies: tuple[str, ...] = STRATEGIES
+    strategies: tuple[str, ...] = PAPER_STRATEGIES
     order: str = "discovery"  # or "paper": learn task1..task5 in the layout's [tasks] order
     bins: int = 100  # paper: 100 per dimension (authors' code: 30)
     features: str = "onehot"
@@ -70,6 +103,8 @@ class Paper2DConfig:
     winner: str = "episode"  # authors' Q_learn_clustering.m; "step" = Algorithm 2 as printed
     runs_per_job: int = 10
     trace_task: str = ""  # record agent 0's SOM winner/cosine at every advised step of this task (figure 3)
+    control_target: str = "task5"  # som_advice_unrelated learns this task last; its KB is kept for the report
+    unrelated_sources: tuple[str, ...] = ("task2", "task3")  # ... from a KB built of these tasks only
     # Watkins' cut traces: with the authors' never-cut traces, ε-greedy Q(λ) diverged on
     # task 5 here (|Q| > 1e6, 4 runs × 40 episodes); docs/deviations.md.  Divergence is
     # caught per task and reported in summary.json ("diverged"), never stored.
@@ -100,6 +135,8 @@ class Paper2DConfig:
         d["gsom"] = GSOMConfig(**d["gsom"])
         d["strategies"] = tuple(d["strategies"])
         d["epsilons"] = tuple(d.get("epsilons", ()))
+        if "unrelated_sources" in d:
+            d["unrelated_sources"] = tuple(d["unrelated_sources"])
         return cls(**d)
 
     def spec(self, world: KinematicWorld2D) -> FeatureSpec:
@@ -130,6 +167,38 @@ def discover_tasks(cfg: Paper2DConfig) -> tuple[list[tuple[int, ...]], list[str]
         perm = np.argsort(rank, kind="stable")
         patterns, names = [patterns[i] for i in perm], [names[i] for i in perm]
     return patterns, names
+
+
+class ZeroTieSOMAdvice(SOMAdvice):
+    """SOM advice (Algorithm 2) whose winner search breaks the zero-vector tie at random.
+
+    Eq. 1 is undefined for a zero vector; :mod:`agents.similarity` gives it cosine 0 to
+    every node, and ``argmax`` would then always pick node 0.  Here an agent whose
+    target weights are all zero gets a node drawn uniformly from its knowledge base with
+    the strategy's generator (like greedy ties, :func:`agents.exploration.greedy_actions`);
+    its cosine is reported as 0.  Agents with non-zero weights are untouched, and no
+    random number is drawn unless some agent's weights are zero.
+    """
+
+    name = "som_advice_zero"
+
+    def start_episode(self, W, rng, mask=None):
+        self._rng = rng
+        super().start_episode(W, rng, mask)
+
+    def select(self, q, W, phi, rng):
+        self._rng = rng
+        return super().select(q, W, phi, rng)
+
+    def _winners(self, W):
+        win, cos = super()._winners(W)
+        zero = row_norms(W.reshape(W.shape[0], -1)) == 0.0
+        if zero.any():
+            kbs = self.kb if isinstance(self.kb, (list, tuple)) else [self.kb] * len(win)
+            win = win.copy()
+            for b in np.flatnonzero(zero):
+                win[b] = self._rng.integers(0, len(kbs[b].nodes))
+        return win, cos
 
 
 class _RandomMap:
@@ -187,21 +256,28 @@ class DeferredEvaluation:
 
 
 def learn_batch(c: Paper2DConfig, world, spec, targets: np.ndarray, strategy, rng, eval_rng, trace: bool = False):
-    """Learn each agent's own target pattern (rows of ``targets``) from scratch: (learner, log)."""
+    """Learn each agent's own target pattern (rows of ``targets``) from scratch: (learner, log).
+
+    ``log.initial_abs_max`` (B,) is each agent's largest |initial weight| (0 for ``init="zeros"``).
+    """
     B = len(targets)
     learner = ParallelQLambda(B, 1, world.n_actions, spec.n_features, c.qlambda, rng)
+    initial_abs_max = np.abs(learner.W).reshape(B, -1).max(axis=1)
     env = GoalNav(world, spec, targets, B, per_agent=True)
     rec = EndMask(strategy)
     evaluate = DeferredEvaluation(c, world, spec, targets, eval_rng, rec)
     log = learn(env, learner, 0, rec, c.episodes, rng, max_steps=c.max_steps, evaluate=evaluate, trace_agent0=trace)
     learner.check_finite()
     log.evaluation = evaluate.flush()
+    log.initial_abs_max = initial_abs_max
     return learner, log
 
 
 def _sequence_job(cfg: dict, patterns: list, strategy: str, epsilon: float, runs: list[int]) -> dict:
     """Steps 2–3 for one strategy, one ε and a batch of runs: per-task, per-run, per-episode arrays."""
     c = Paper2DConfig.from_dict(cfg)
+    if strategy in ZERO_INIT:
+        c = dataclasses.replace(c, qlambda=dataclasses.replace(c.qlambda, init="zeros"))
     world = KinematicWorld2D(c.layout)
     spec = c.spec(world)
     P = np.asarray(patterns, dtype=np.float64)
@@ -213,19 +289,22 @@ def _sequence_job(cfg: dict, patterns: list, strategy: str, epsilon: float, runs
     out["kb_nodes"] = np.zeros((K, R), np.int64)
     out["task_weights_run0"] = np.zeros((K, A * F))
     out["diverged"] = np.zeros((K, 1), np.int64)  # (task, job): merged over jobs along axis 1
+    out["initial_abs_max"] = np.full((K, R), np.nan)  # largest |initial weight| per task and run
 
     def store(ks, log, shape):
         for name in LOGGED:
             out[name][ks] = getattr(log, name).reshape(shape)
+        out["initial_abs_max"][ks] = log.initial_abs_max.reshape(shape[:-1])
 
     def diverged(ks):
         out["diverged"][ks, 0] = 1
         for name in ("evaluation", "returns", "winner_cos"):
             out[name][ks] = np.nan
 
-    if strategy == "epsilon_greedy":  # no knowledge base: all K tasks at once, agent (k, r)
+    if strategy in BATCHED:  # no knowledge base: all K tasks at once, agent (k, r)
+        explore = EpsilonGreedy(0.0 if strategy == "greedy" else epsilon)
         try:
-            learner, log = learn_batch(c, world, spec, np.repeat(P, R, axis=0), EpsilonGreedy(epsilon), rng, eval_rng)
+            learner, log = learn_batch(c, world, spec, np.repeat(P, R, axis=0), explore, rng, eval_rng)
         except DivergenceError:
             diverged(slice(None))
             return out
@@ -239,9 +318,25 @@ def _sequence_job(cfg: dict, patterns: list, strategy: str, epsilon: float, runs
     # first task from the randomly initialised 2x2 map (main_multiobj_SOM.m); so do we.
     first_maps = [_RandomMap(c.gsom.initial_nodes, A * F, np.random.default_rng([c.seed, 5, r])) for r in runs]
     names = _names_of(c, patterns)
-    for k in range(K):
+    advice = ZeroTieSOMAdvice if strategy == "som_advice_zero" else SOMAdvice
+    order = list(range(K))
+    if strategy == "som_advice_unrelated":  # sources first, then the target; the other tasks are skipped
+        missing = [n for n in (*c.unrelated_sources, c.control_target) if n not in names]
+        if missing:
+            raise ValueError(f"som_advice_unrelated: tasks {missing} are not among the learned tasks {names}")
+        order = [k for k in range(K) if names[k] in c.unrelated_sources] + [names.index(c.control_target)]
+        for name in ("evaluation", "returns", "winner_cos"):
+            out[name][:] = np.nan
+    out["task_weights"] = np.full((K, R, A * F), np.nan)  # every run's learned weights (controls report)
+    for k in order:
         sources = [m if kb.is_empty else kb for kb, m in zip(kbs, first_maps)]
-        explore = SOMAdvice(sources, epsilon, winner=c.winner)
+        if names[k] == c.control_target:  # the knowledge that advised the target, per run (NaN-padded)
+            n_max = max(len(s.nodes) for s in sources)
+            out["target_kb"] = np.full((n_max, R, A * F), np.nan)
+            for b, s in enumerate(sources):
+                out["target_kb"][: len(s.nodes), b] = s.nodes
+            out["target_kb_tasks"] = np.array([[kb.n_tasks for kb in kbs]], np.int64)
+        explore = advice(sources, epsilon, winner=c.winner)
         trace = bool(c.trace_task) and names[k] == c.trace_task
         try:
             learner, log = learn_batch(c, world, spec, np.repeat(P[k:k + 1], R, axis=0), explore, rng, eval_rng, trace)
@@ -254,6 +349,7 @@ def _sequence_job(cfg: dict, patterns: list, strategy: str, epsilon: float, runs
             for key, v in log.trace.items():
                 out[f"trace_{key}"] = np.asarray(v)
         out["task_weights_run0"][k] = learner.weights(0)[0].ravel()
+        out["task_weights"][k] = learner.weights(0).reshape(R, A * F)
         for b, kb in enumerate(kbs):
             kb.add_task(learner.weights(0)[b])
         out["kb_nodes"][k] = [kb.n_nodes for kb in kbs]
@@ -277,9 +373,41 @@ def sequence_jobs(cfg: Paper2DConfig, patterns) -> list[Job]:
         return dataclasses.replace(cfg, epsilon=float(e), epsilons=(), strategies=STRATEGIES, runs=len(ch),
                                    runs_per_job=len(ch), trace_task=cfg.trace_task if s == "som_advice" else "").to_dict()
 
-    return [Job(_sequence_job, {"cfg": own(e, s, ch), "patterns": [list(p) for p in patterns], "strategy": s,
-                                "epsilon": float(e), "runs": ch}, f"{s}:eps={e}:{ch[0]}")
-            for e in sorted(cfg.eps_list, reverse=True) for s in cfg.strategies for ch in chunks]
+    jobs, seen = [], set()
+    for e in sorted(cfg.eps_list, reverse=True):
+        for s in cfg.strategies:
+            e_job = 0.0 if s in EPS_FREE else float(e)  # the greedy control: one job for every ε
+            for ch in chunks:
+                if (s, e_job, ch[0]) not in seen:
+                    seen.add((s, e_job, ch[0]))
+                    jobs.append(Job(_sequence_job, {"cfg": own(e_job, s, ch), "patterns": [list(p) for p in patterns],
+                                                    "strategy": s, "epsilon": e_job, "runs": ch}, f"{s}:eps={e_job}:{ch[0]}"))
+    return jobs
+
+
+#: per-run arrays whose first axis is ragged over jobs (NaN-padded to the longest before merging)
+_RAGGED = ("target_kb",)
+
+
+def merge_results(cfg: Paper2DConfig, jobs: list[Job], results: list[dict]) -> dict:
+    """``merged[strategy][ε]``: the jobs' results of each strategy and ε, concatenated over runs (axis 1)."""
+    merged: dict = {}
+    for s in cfg.strategies:
+        merged[s] = {}
+        for e in cfg.eps_list:
+            e_job = 0.0 if s in EPS_FREE else e
+            parts = [r for j, r in zip(jobs, results) if j.kwargs["strategy"] == s and j.kwargs["epsilon"] == e_job]
+            first = {"final_nodes_run0", "task_weights_run0"} | {k for k in parts[0] if k.startswith("trace_")}
+            for k in _RAGGED:
+                if k in parts[0]:
+                    n = max(p[k].shape[0] for p in parts)
+                    for p in parts:
+                        pad = np.full((n - p[k].shape[0], *p[k].shape[1:]), np.nan)
+                        p[k] = np.concatenate([p[k], pad])
+            m = {k: np.concatenate([p[k] for p in parts], axis=1) for k in parts[0] if k not in first}
+            m.update({k: parts[0][k] for k in first if k in parts[0]})
+            merged[s][e] = m
+    return merged
 
 
 def run_sequences(cfg: Paper2DConfig, out_dir: str | Path, workers: int = 2, progress: bool = True,
@@ -292,16 +420,7 @@ def run_sequences(cfg: Paper2DConfig, out_dir: str | Path, workers: int = 2, pro
     patterns, names = discover_tasks(cfg)
     jobs = sequence_jobs(cfg, patterns)
     results = run_jobs(jobs, out_dir, workers=workers, progress=progress, desc="paper2d runs", backend=backend)
-    merged: dict = {}
-    for s in cfg.strategies:
-        merged[s] = {}
-        for e in cfg.eps_list:
-            parts = [r for j, r in zip(jobs, results) if j.kwargs["strategy"] == s and j.kwargs["epsilon"] == e]
-            first = {"final_nodes_run0", "task_weights_run0"} | {k for k in parts[0] if k.startswith("trace_")}
-            m = {k: np.concatenate([p[k] for p in parts], axis=1) for k in parts[0] if k not in first}
-            m.update({k: parts[0][k] for k in first if k in parts[0]})
-            merged[s][e] = m
-    return patterns, names, merged
+    return patterns, names, merge_results(cfg, jobs, results)
 
 
 def run_paper2d(cfg: Paper2DConfig, out_dir: str | Path, workers: int = 2, progress: bool = True,

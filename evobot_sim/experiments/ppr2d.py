@@ -13,8 +13,10 @@ advice, the SOM "derived from the same set of policies".  Here:
    settings.  The library and the map are the same for every run; runs differ in their
    random streams (initial weights, starts, exploration).
 
-Returns are the paper's per-episode greedy evaluation.  All hyperparameters are in
-:class:`PPRConfig`.
+Returns are the paper's per-episode greedy evaluation, plotted against episodes and
+against environment steps (issue 6).  ``greedy`` (ε = 0, uniform initial weights) is the
+control the paper left out; the CLI adds it (``PPR_STRATEGIES``), the config's default
+keeps the paper's three.  All hyperparameters are in :class:`PPRConfig`.
 """
 
 from __future__ import annotations
@@ -31,16 +33,17 @@ from agents.knowledge_base import KnowledgeBase
 from agents.policy_reuse import PolicyReuse
 from arena.layout import load_layout
 
-from .. import plots
 from ..world2d import KinematicWorld2D
-from .figures2d import _LABEL, _curve_rows
+from .figures2d import CURVE_HEADER, curve_panels
 from .paper2d import Paper2DConfig, learn_batch
-from .report2d import mean_ci95, paired_auc, write_figure
+from .report2d import behaviour, mean_ci95, paired_auc, write_figure
 from .runner import Job, run_jobs
 
 __all__ = ["PPRConfig", "fig_ppr"]
 
-PPR_STRATEGIES = ("ppr", "som_advice", "epsilon_greedy")
+PPR_PAPER = ("ppr", "som_advice", "epsilon_greedy")
+#: new strategies go at the END (rng seeds use ``PPR_STRATEGIES.index``)
+PPR_STRATEGIES = PPR_PAPER + ("greedy",)
 
 
 @dataclass(frozen=True)
@@ -55,7 +58,7 @@ class PPRConfig:
     nu: float = 0.95
     tau0: float = 0.0
     delta_tau: float = 0.05
-    strategies: tuple[str, ...] = PPR_STRATEGIES
+    strategies: tuple[str, ...] = PPR_PAPER
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -100,12 +103,13 @@ def _target_job(cfg: dict, library: list, strategy: str) -> dict:
         explore = SOMAdvice(kb, c.epsilon, winner=c.winner)
         out["kb_nodes"] = np.int64(kb.n_nodes)
     else:
-        explore = EpsilonGreedy(c.epsilon)
+        explore = EpsilonGreedy(0.0 if strategy == "greedy" else c.epsilon)
     target = np.repeat(world.layout.task_pattern(p.target)[None], c.runs, axis=0)
     rng = np.random.default_rng([c.seed, 43, PPR_STRATEGIES.index(strategy)])
     eval_rng = np.random.default_rng([c.seed, 44, PPR_STRATEGIES.index(strategy)])
     _, log = learn_batch(c, world, spec, target, explore, rng, eval_rng)
-    out.update(evaluation=log.evaluation, steps=log.steps, reuse=log.reuse, advice=log.advice)
+    out.update(evaluation=log.evaluation, steps=log.steps, reuse=log.reuse, advice=log.advice, returns=log.returns,
+               reached=log.reached, advice_differs=log.advice_differs, random=log.random)
     return out
 
 
@@ -119,22 +123,16 @@ def fig_ppr(p: PPRConfig, out: str | Path, workers: int = 2, backend: str = "pro
     jobs = [Job(_target_job, {"cfg": p.to_dict(), "library": library, "strategy": s}, s) for s in p.strategies]
     res = dict(zip(p.strategies, run_jobs(jobs, out, workers, progress, "PPR target", backend)))
     c = p.study
-    ep = np.arange(1, c.episodes + 1)
-    fig, ax = plots.plt.subplots(figsize=(5.5, 3.6))
-    rows = []
-    for s in p.strategies:
-        plots.curves(ax, ep, res[s]["evaluation"], _LABEL[s], plots.COLOURS.get(s))
-        rows += _curve_rows(ep, s, res[s]["evaluation"])
-    ax.set(xlabel="episode", ylabel="average greedy return",
-           title=f"{p.target}, library/KB from {', '.join(p.sources)}; ε = {c.epsilon}, {c.runs} runs")
-    ax.title.set_fontsize(9)
-    ax.legend(fontsize=8)
+    fig, rows = curve_panels({s: (res[s]["evaluation"], res[s]["steps"]) for s in p.strategies},
+                             f"{p.target}, library/KB from {', '.join(p.sources)}; ε = {c.epsilon}, {c.runs} runs",
+                             ylabel="average greedy return")
     src_final = np.nanmean(src["evaluation"][:, -max(1, p.source_episodes // 10):], axis=1)
     summary = {"seed": c.seed, "config": p.to_dict(), "wall_time_s": round(time.perf_counter() - t0, 2),
                "source_final_evaluation": dict(zip(p.sources, src_final.round(2).tolist())),
                "kb_nodes": int(res["som_advice"]["kb_nodes"]) if "som_advice" in res else None,
                "reuse_share_ppr": round(float(res["ppr"]["reuse"].sum() / res["ppr"]["steps"].sum()), 4)
                if "ppr" in res else None}
+    summary["behaviour"] = {s: behaviour(res[s]) for s in p.strategies if "reached" in res[s]}
     summary["steps_per_episode"] = {s: dict(zip(("mean", "ci95"), (round(v, 2) for v in mean_ci95(res[s]["steps"].mean(axis=1)))))
                                     for s in p.strategies}
     if {"epsilon_greedy", "som_advice"} <= set(res):
@@ -146,4 +144,8 @@ def fig_ppr(p: PPRConfig, out: str | Path, workers: int = 2, backend: str = "pro
         summary["auc_som_minus_egreedy"] = paired_auc(res["som_advice"]["evaluation"], res["epsilon_greedy"]["evaluation"])
     if {"epsilon_greedy", "ppr"} <= set(res):
         summary["auc_ppr_minus_egreedy"] = paired_auc(res["ppr"]["evaluation"], res["epsilon_greedy"]["evaluation"])
-    return write_figure(out, "ppr", fig, ["episode", "strategy", "mean_return", "std_return", "n_runs"], rows, summary)
+    for s in ("som_advice", "ppr", "epsilon_greedy"):
+        if {s, "greedy"} <= set(res):
+            short = {"som_advice": "som", "epsilon_greedy": "egreedy"}.get(s, s)
+            summary[f"auc_{short}_minus_greedy"] = paired_auc(res[s]["evaluation"], res["greedy"]["evaluation"])
+    return write_figure(out, "ppr", fig, CURVE_HEADER, rows, summary)

@@ -63,6 +63,67 @@ def paired_auc(a: np.ndarray, b: np.ndarray) -> dict:
             "diff": round(ma - mb, 3), "diff_ci95": round(hw, 3), "n_a": int(len(xa)), "n_b": int(len(xb))}
 
 
+def behaviour(m: dict, k: int | None = None) -> dict:
+    """What the learning episodes did (issue 6, "equal experience"), from the per-episode arrays of one strategy.
+
+    ``m`` holds (runs, episodes) arrays — or (K, runs, episodes) with ``k`` the task — of
+    ``steps``, ``reached``, ``advice``, ``advice_differs`` and ``random``.  Returns the
+    total environment steps (all runs), mean steps per episode, the share of episodes that
+    ended at the step cap (not at the goal), the advice share (advised / all steps), the
+    advice-differs share (advice ≠ the agent's own greedy action, over advised steps) and
+    the random-action share.  Episodes never run (steps 0: a task a control skips) are left out.
+    """
+    get = (lambda n: np.asarray(m[n])) if k is None else (lambda n: np.asarray(m[n])[k])
+    steps = get("steps").astype(float)
+    ran = steps > 0
+    n_steps = float(steps.sum())
+    out = {"total_env_steps": int(n_steps),
+           "steps_per_episode": round(float(steps[ran].mean()), 2) if ran.any() else float("nan"),
+           "share_at_step_cap": round(float(1 - get("reached")[ran].mean()), 4) if ran.any() else float("nan")}
+    for name, num, den in (("advice_share", "advice", None), ("advice_differs_share", "advice_differs", "advice"),
+                           ("random_share", "random", None)):
+        if num not in m:
+            continue
+        d = float(get(den).sum()) if den else n_steps
+        out[name] = round(float(get(num).sum()) / d, 4) if d > 0 else 0.0
+    return out
+
+
+def on_step_grid(steps: np.ndarray, values: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """Per-episode ``values`` (runs, episodes) against environment steps, sampled on ``grid``.
+
+    Run r's x-axis is its cumulative step count ``cumsum(steps[r])``: the value at step x
+    is that of the last episode finished at or before x (a step function; the greedy
+    evaluation after an episode holds until the next one ends).  NaN before the run's
+    first episode ends and after its last.  Returns (runs, len(grid)).
+    """
+    cum = np.cumsum(np.asarray(steps, float), axis=1)
+    values = np.asarray(values, float)
+    out = np.full((len(cum), len(grid)), np.nan)
+    for r in range(len(cum)):
+        i = np.searchsorted(cum[r], grid, side="right") - 1
+        ok = (i >= 0) & (grid <= cum[r, -1])
+        out[r, ok] = values[r, i[ok]]
+    return out
+
+
+def step_grid(steps: list[np.ndarray], n: int = 100, common: bool = False) -> np.ndarray:
+    """``n`` points on the environment-step axis of several (runs, episodes) step arrays.
+
+    ``common=False``: geometric from the earliest first-episode end to the longest run
+    (for plotting on a log axis: runs differ in length by 10x).  ``common=True``: evenly
+    spaced over the range where *every* run of every array has an evaluation — from the
+    latest first-episode end to the shortest total — for an equal-experience comparison
+    (empty if the ranges do not overlap).
+    """
+    cums = [np.cumsum(np.asarray(s, float), axis=1) for s in steps]
+    if not common:
+        lo = max(1.0, min(float(c[:, 0].min()) for c in cums))
+        return np.geomspace(lo, max(lo, max(float(c[:, -1].max()) for c in cums)), n)
+    lo, hi = max(float(c[:, 0].max()) for c in cums), min(float(c[:, -1].min()) for c in cums)
+    return np.linspace(lo, hi, n) if hi > lo else np.zeros(0)
+
+
 def write_figure(out: Path, name: str, fig, header: list[str], rows, summary: dict) -> dict:
     """``<name>.png``, ``<name>.csv`` (exactly the plotted data) and ``<name>.json`` (the summary)."""
     out.mkdir(parents=True, exist_ok=True)
