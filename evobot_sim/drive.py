@@ -39,6 +39,7 @@ per step); at 0.003 N m the per-step yaw never departs from the encoders' by mor
 from __future__ import annotations
 
 import enum
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -136,13 +137,22 @@ def body_twist(track_mm_s, track_width: float) -> tuple[float, float]:
     return (vl + vr) / 2.0, (vr - vl) / float(track_width)
 
 
+@functools.lru_cache(maxsize=64)
+def _wheel_targets(track_mm_s: tuple[float, float], wheel_radius: float) -> tuple[float, ...]:
+    """:func:`wheel_speeds` as a tuple, computed once per (command, radius): the same numbers."""
+    return tuple(wheel_speeds(track_mm_s, wheel_radius).tolist())
+
+
 def command_tracks(handle: RobotHandle, track_mm_s, max_torque: float = MAX_WHEEL_TORQUE) -> None:
     """Send ``(left, right)`` track speeds to the wheel velocity motors (by joint name)."""
     import pybullet as p
 
-    w = wheel_speeds(track_mm_s, handle.model.wheel_radius)
+    try:
+        w = _wheel_targets(tuple(track_mm_s), handle.model.wheel_radius)
+    except TypeError:  # unhashable entries (e.g. 0-d arrays): no cache
+        w = wheel_speeds(track_mm_s, handle.model.wheel_radius).tolist()
     p.setJointMotorControlArray(handle.body_id, [handle.left_wheel, handle.right_wheel],
-                                p.VELOCITY_CONTROL, targetVelocities=w.tolist(),
+                                p.VELOCITY_CONTROL, targetVelocities=w,
                                 forces=[max_torque, max_torque],
                                 physicsClientId=handle.client_id)
 
@@ -169,5 +179,6 @@ def run_control_step(handle: RobotHandle, timing: ControlTiming, action: int | N
         hold(handle)
     else:
         apply_action(handle, action)
+    step, cid = p.stepSimulation, handle.client_id
     for _ in range(timing.steps_per_control):
-        p.stepSimulation(physicsClientId=handle.client_id)
+        step(physicsClientId=cid)

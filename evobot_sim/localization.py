@@ -37,6 +37,15 @@ above, as it also holds real speed variation, and it cannot see slip: the logs h
 ground truth).  ``yaw_sigma_rad`` defaults to ``evobot_sim/params/evobot.json``
 (:mod:`evobot_sim.params`); :meth:`LocalizationNoise.fitted` takes every number from it.
 The filter assumes the same numbers it is fed (a matched filter).
+
+Cost (issue 4's speed target): one control step is one filterpy ``predict`` and one
+filterpy ``update``; around them everything is scalar arithmetic on Python floats
+(``F`` is updated in place, ``x`` moved in place, angles wrapped with
+``math.remainder``), in the same order of operations as the matrix form, so the numbers
+are bit for bit those of the plain form (``tests/test_localization.py`` checks it
+against a reference that builds every matrix afresh).  The products of matrices
+(``V M V^T`` here, ``F P F^T`` and the update in filterpy) stay numpy products: BLAS
+rounds them differently from a scalar sum.
 """
 
 from __future__ import annotations
@@ -65,17 +74,37 @@ def _residual_first_angle(z, hz):
     return y
 
 
-# Measurement functions h(x) and their Jacobians H for [theta] and [theta, x, y].
+# Measurement functions h(x) and their (constant) Jacobians H for [theta], [theta, x, y]
+# and [x, y].  h may return a view of x: filterpy only subtracts it from z (a new array).
 _H_HEADING = np.array([[0.0, 0.0, 1.0]])
 _H_HEADING_POSITION = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+_H_POSITION = np.ascontiguousarray(_H_HEADING_POSITION[1:])
+for _a in (_H_HEADING, _H_HEADING_POSITION, _H_POSITION):
+    _a.setflags(write=False)
 
 
 def _h_heading(x):
-    return x[2:3].copy()
+    return x[2:3]
 
 
 def _h_heading_position(x):
-    return x[[2, 0, 1]].copy()
+    return x[[2, 0, 1]]  # fancy indexing: already a copy
+
+
+def _h_position(x):
+    return x[0:2]
+
+
+def _H_of_heading(x):
+    return _H_HEADING
+
+
+def _H_of_heading_position(x):
+    return _H_HEADING_POSITION
+
+
+def _H_of_position(x):
+    return _H_POSITION
 
 
 def _fitted():
@@ -139,29 +168,42 @@ class PoseEKF(ExtendedKalmanFilter):
                           n.init_sigma_theta_rad ** 2])
         self.R = np.array([[n.yaw_sigma_rad ** 2]])
         self._R_fix = np.diag([n.yaw_sigma_rad ** 2, n.fix_sigma_m ** 2, n.fix_sigma_m ** 2])
+        self._R_xy = self._R_fix[1:, 1:].copy()
+        self._floor_var = n.odom_floor_m ** 2
         self.dt = 1.0
         self.M = np.zeros((2, 2))  # covariance of u, set by predict_odometry
+        self.F = np.eye(3)  # its last column is rewritten in place by predict_x
 
     def predict_x(self, u=0):
-        """Unicycle state propagation; sets ``F`` and ``Q`` for filterpy's ``predict``."""
+        """Unicycle state propagation; sets ``F`` and ``Q`` for filterpy's ``predict``.
+
+        ``F = df/dx = [[1, 0, -v dt s], [0, 1, v dt c], [0, 0, 1]]`` (written into the
+        last column of ``self.F`` in place), ``V = df/du``, ``Q = V M V^T``;
+        ``c, s = cos, sin(theta + omega dt / 2)``.
+        """
         u = np.asarray(u, dtype=float)
         if u.shape != (2, 1):
             raise ValueError(f"u must be a (2, 1) column [[v], [omega]], got shape {u.shape}")
-        v, w = float(u[0, 0]), float(u[1, 0])
-        dt, th = self.dt, float(self.x[2, 0])
-        phi = th + w * dt / 2.0
+        (v,), (w,) = u.tolist()
+        dt, x, F = self.dt, self.x, self.F
+        phi = float(x[2, 0]) + w * dt / 2.0
         c, s = math.cos(phi), math.sin(phi)
-        self.F = np.array([[1.0, 0.0, -v * dt * s], [0.0, 1.0, v * dt * c], [0.0, 0.0, 1.0]])
-        V = np.array([[dt * c, -v * dt * dt / 2.0 * s],
-                      [dt * s, v * dt * dt / 2.0 * c],
+        vdt = v * dt
+        F[0, 2] = -vdt * s
+        F[1, 2] = vdt * c
+        V = np.array([[dt * c, -vdt * dt / 2.0 * s],
+                      [dt * s, vdt * dt / 2.0 * c],
                       [0.0, dt]])
         self.Q = V @ self.M @ V.T
-        self.x = self.x + np.array([[v * dt * c], [v * dt * s], [w * dt]])
+        x[0, 0] += vdt * c  # x = f(x, u), in place (x_prior and x_post are copies)
+        x[1, 0] += vdt * s
+        x[2, 0] += w * dt
 
     def predict(self, u=0):
         super().predict(u)
-        self.x[2, 0] = wrap_angle(self.x[2, 0])
-        self.x_prior = self.x.copy()
+        x = self.x
+        x[2, 0] = math.remainder(x[2, 0], _TWO_PI)
+        self.x_prior = x.copy()
 
     def predict_odometry(self, d_left: float, d_right: float, dt: float) -> None:
         """Predict from the wheels' measured travel (m) over ``dt`` seconds.
@@ -169,31 +211,34 @@ class PoseEKF(ExtendedKalmanFilter):
         ``v = (dl + dr) / (2 dt)``, ``omega = (dr - dl) / (b dt)``; ``M = cov(v, omega)``
         from independent per-wheel variances ``(odom_frac d)^2 + odom_floor^2``.
         """
-        n, b, dt = self.noise, self.track_width, float(dt)
+        frac, b, dt = self.noise.odom_frac, self.track_width, float(dt)
         dl, dr = float(d_left), float(d_right)
-        var_l = (n.odom_frac * dl) ** 2 + n.odom_floor_m ** 2
-        var_r = (n.odom_frac * dr) ** 2 + n.odom_floor_m ** 2
+        var_l = (frac * dl) ** 2 + self._floor_var
+        var_r = (frac * dr) ** 2 + self._floor_var
         c = (var_r - var_l) / (2.0 * b)
-        self.M = np.array([[(var_l + var_r) / 4.0, c], [c, (var_l + var_r) / (b * b)]]) / (dt * dt)
+        dt2 = dt * dt  # M / dt^2, element by element (as numpy's array / scalar)
+        c2 = c / dt2
+        self.M = np.array([[(var_l + var_r) / 4.0 / dt2, c2], [c2, (var_l + var_r) / (b * b) / dt2]])
         self.dt = dt
         self.predict(u=np.array([[(dl + dr) / (2.0 * dt)], [(dr - dl) / (b * dt)]]))
 
-    def _update_wrapped(self, z, H, h, R):
-        self.update(z, lambda x: H, h, R=R, residual=_residual_first_angle)
-        self.x[2, 0] = wrap_angle(self.x[2, 0])
-        self.x_post = self.x.copy()
+    def _update_wrapped(self, z, HJacobian, h, R):
+        self.update(z, HJacobian, h, R=R, residual=_residual_first_angle)
+        x = self.x
+        x[2, 0] = math.remainder(x[2, 0], _TWO_PI)
+        self.x_post = x.copy()
 
     def update_heading(self, yaw: float) -> None:
         """Correct with a yaw measurement (rad); ``R`` = ``sigma_yaw^2``."""
-        self._update_wrapped(np.array([[float(yaw)]]), _H_HEADING, _h_heading, self.R)
+        self._update_wrapped(np.array([[float(yaw)]]), _H_of_heading, _h_heading, self.R)
 
     def update_position(self, xy) -> None:
         """Correct with a position fix ``(x, y)`` (m) alone; ``R = sigma_fix^2 I``."""
         z = np.asarray(xy, dtype=float).reshape(2, 1)
-        self.update(z, lambda x: _H_HEADING_POSITION[1:], lambda x: x[0:2].copy(),
-                    R=self._R_fix[1:, 1:])
-        self.x[2, 0] = wrap_angle(self.x[2, 0])
-        self.x_post = self.x.copy()
+        self.update(z, _H_of_position, _h_position, R=self._R_xy)
+        x = self.x
+        x[2, 0] = math.remainder(x[2, 0], _TWO_PI)
+        self.x_post = x.copy()
 
     def update_heading_position(self, yaw: float, xy) -> None:
         """Correct with yaw (rad) and a position fix ``(x, y)`` (m) in one update.
@@ -202,12 +247,12 @@ class PoseEKF(ExtendedKalmanFilter):
         of one.
         """
         z = np.array([[float(yaw)], [float(xy[0])], [float(xy[1])]])
-        self._update_wrapped(z, _H_HEADING_POSITION, _h_heading_position, self._R_fix)
+        self._update_wrapped(z, _H_of_heading_position, _h_heading_position, self._R_fix)
 
     @property
     def pose(self) -> np.ndarray:
         """Estimate ``[x, y, theta]`` (a copy)."""
-        return self.x.ravel().copy()
+        return self.x[:, 0].copy()
 
     @property
     def cov(self) -> np.ndarray:
@@ -263,18 +308,18 @@ class PoseEstimator:
         ``d_*_true`` are the wheels' true travel (m) over the last control step
         (wheel joint angle change x radius); ``true_pose`` is ``[x, y, yaw]``.
         """
-        n, rng = self.noise, self.rng
+        n, rng, ekf = self.noise, self.rng, self.ekf
         true_pose = np.asarray(true_pose, dtype=float)
-        dl = d_left_true + rng.normal(0.0, n.odom_frac * abs(d_left_true))
-        dr = d_right_true + rng.normal(0.0, n.odom_frac * abs(d_right_true))
-        self.last_odometry = (float(dl), float(dr))
-        self.ekf.predict_odometry(dl, dr, self.control_dt)
+        dl = float(d_left_true + rng.normal(0.0, n.odom_frac * abs(d_left_true)))
+        dr = float(d_right_true + rng.normal(0.0, n.odom_frac * abs(d_right_true)))
+        self.last_odometry = (dl, dr)
+        ekf.predict_odometry(dl, dr, self.control_dt)
         self.steps += 1
-        yaw = wrap_angle(true_pose[2] + self.yaw_bias + rng.normal(0.0, n.yaw_sigma_rad))
+        yaw = math.remainder(float(true_pose[2] + self.yaw_bias + rng.normal(0.0, n.yaw_sigma_rad)), _TWO_PI)
         self.last_fix = None
         if self.fix_every and self.steps % self.fix_every == 0:
             self.last_fix = true_pose[:2] + rng.normal(0.0, n.fix_sigma_m, size=2)
-            self.ekf.update_heading_position(yaw, self.last_fix)
+            ekf.update_heading_position(yaw, self.last_fix)
         else:
-            self.ekf.update_heading(yaw)
-        return self.ekf.pose
+            ekf.update_heading(yaw)
+        return ekf.x[:, 0].copy()

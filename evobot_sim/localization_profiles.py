@@ -32,6 +32,11 @@
 ``step(d_left, d_right, true_pose) -> [x, y, theta]``, ``ekf.pose``, ``ekf.cov`` (3 x 3),
 ``last_fix`` and ``last_odometry``.  :func:`random_drive` and :func:`drift` measure the
 drift (``python -m evobot_sim.localization_profiles --seconds 300 3600``).
+
+Cost (issue 4): as in :mod:`evobot_sim.localization`, the constant matrices (the random
+walk's ``F`` and ``Q``, ``H``, the yaw's ``R``) are built once, the motion Jacobian is
+rewritten in place and the pose moved in scalars, with the numbers of the plain form bit
+for bit (``tests/test_localization.py`` compares with a reference built afresh each step).
 """
 
 from __future__ import annotations
@@ -41,10 +46,29 @@ import math
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from .localization import LocalizationNoise, PoseEstimator, _residual_first_angle, wrap_angle
+from .localization import _TWO_PI, LocalizationNoise, PoseEstimator, _residual_first_angle, wrap_angle
 
 PROFILES = ("evobot", "tracked")
 _H = np.array([[0, 0, 1, 0, 0], [0, 0, 0, 1, 0], [0, 0, 0, 0, 1], [0, 0, 0, 1, 0], [0, 0, 0, 0, 1]], float)
+_H_YAW, _H_SPEEDS = _H[:1], _H[1:]  # rows of z: the IMU yaw; the four track speeds
+for _a in (_H, _H_YAW, _H_SPEEDS):
+    _a.setflags(write=False)
+
+
+def _H_of_yaw(x):
+    return _H_YAW
+
+
+def _H_of_speeds(x):
+    return _H_SPEEDS
+
+
+def _h_yaw(x):
+    return _H_YAW @ x
+
+
+def _h_speeds(x):
+    return _H_SPEEDS @ x
 
 
 class EvoBotEKF(ExtendedKalmanFilter):
@@ -81,42 +105,51 @@ class EvoBotEKF(ExtendedKalmanFilter):
                           speed_q ** 2, speed_q ** 2])
         self.Q_model = np.diag([*(np.square(model_sigma)), 0.0, 0.0])
         self.dt = 1.0
+        # constant: the speeds' random walk (F = I, Q) and the Jacobian of the pose motion
+        # (its entries are rewritten in place by propagate)
+        self._F_walk = np.eye(5)
+        self._Q_walk = np.diag([0.0, 0.0, 0.0, self.speed_q ** 2, self.speed_q ** 2])
+        self._F_move = np.eye(5)
+        self._R_yaw: dict[float, np.ndarray] = {}
 
     def predict_x(self, u=0):
         """Speeds: random walk (the pose moves in :meth:`propagate`); sets ``F`` and ``Q``."""
-        self.F = np.eye(5)
-        self.Q = np.diag([0.0, 0.0, 0.0, self.speed_q ** 2, self.speed_q ** 2])
+        self.F = self._F_walk
+        self.Q = self._Q_walk
 
     def update_speeds(self, z, R) -> None:
         """Correct with ``z = [vR_flow, vL_flow, vR_enc, vL_enc]`` (m/s) and its ``R`` (4 x 4)."""
-        H = _H[1:]
-        self.update(np.asarray(z, float).reshape(4, 1), lambda x: H, lambda x: H @ x, R=R)
+        self.update(np.asarray(z, float).reshape(4, 1), _H_of_speeds, _h_speeds, R=R)
 
     def propagate(self) -> None:
         """Midpoint unicycle over ``dt`` with the state's speeds: ``x = f(x)``, ``P = F P F^T + Q``."""
-        b, dt = self.track_width, self.dt
-        th, vr, vl = (float(self.x[i, 0]) for i in (2, 3, 4))
+        b, dt, x = self.track_width, self.dt, self.x
+        (th,), (vr,), (vl,) = x[2:].tolist()
         v, w = (vr + vl) / 2.0, (vr - vl) / b
         phi = th + w * dt / 2.0
         c, s = math.cos(phi), math.sin(phi)
         a = v * dt * dt / (2.0 * b)  # d(pose)/d(omega) through phi
-        F = np.eye(5)
+        F = self._F_move  # identity but for the entries below, all rewritten every step
         F[0, 2], F[1, 2] = -v * dt * s, v * dt * c
-        F[:3, 3:] = [[dt * c / 2 - a * s, dt * c / 2 + a * s],
-                     [dt * s / 2 + a * c, dt * s / 2 - a * c],
-                     [dt / b, -dt / b]]
-        self.x[:3, 0] += [v * dt * c, v * dt * s, w * dt]
-        self.x[2, 0] = wrap_angle(self.x[2, 0])
+        F[0, 3], F[0, 4] = dt * c / 2 - a * s, dt * c / 2 + a * s
+        F[1, 3], F[1, 4] = dt * s / 2 + a * c, dt * s / 2 - a * c
+        F[2, 3], F[2, 4] = dt / b, -dt / b
+        x[0, 0] += v * dt * c
+        x[1, 0] += v * dt * s
+        x[2, 0] = math.remainder(x[2, 0] + w * dt, _TWO_PI)
         self.P = F @ self.P @ F.T + self.Q_model
-        self.x_prior, self.P_prior = self.x.copy(), self.P.copy()
+        self.x_prior, self.P_prior = x.copy(), self.P.copy()
 
     def update_heading(self, yaw: float, R) -> None:
         """Correct with the IMU yaw (rad); ``R`` its variance."""
-        H = _H[:1]
-        self.update(np.array([[float(yaw)]]), lambda x: H, lambda x: H @ x, R=np.array([[R]]),
+        R_yaw = self._R_yaw.get(R)
+        if R_yaw is None:  # one array per variance (in practice one per run)
+            R_yaw = self._R_yaw[R] = np.array([[R]])
+        self.update(np.array([[float(yaw)]]), _H_of_yaw, _h_yaw, R=R_yaw,
                     residual=_residual_first_angle)
-        self.x[2, 0] = wrap_angle(self.x[2, 0])
-        self.x_post = self.x.copy()
+        x = self.x
+        x[2, 0] = math.remainder(x[2, 0], _TWO_PI)
+        self.x_post = x.copy()
 
     @property
     def pose(self) -> np.ndarray:
@@ -165,7 +198,7 @@ class EvoBotEstimator:
 
     def _imu_yaw(self, true_yaw: float) -> float:
         bias = self.drift_sign * self.noise.yaw_drift_rad_per_s * self.steps * self.control_dt
-        return float(wrap_angle(true_yaw + bias + self.rng.normal(0.0, self.noise.yaw_sigma_rad)))
+        return math.remainder(float(true_yaw + bias + self.rng.normal(0.0, self.noise.yaw_sigma_rad)), _TWO_PI)
 
     def step(self, d_left_true: float, d_right_true: float, true_pose) -> np.ndarray:
         """Measure, predict and update; return the pose estimate ``[x, y, theta]``."""
@@ -178,20 +211,21 @@ class EvoBotEstimator:
         self.steps += 1
         yaw = self._imu_yaw(float(true_pose[2]))
         self.last_flow, self.last_yaw = float(d_flow), yaw
-        dyaw = float(wrap_angle(yaw - self._yaw_prev))
+        dyaw = math.remainder(yaw - self._yaw_prev, _TWO_PI)
         self._yaw_prev = yaw
         ds = d_flow / p.flow_scale
-        z = [yaw, (ds + dyaw * b / 2) / dt, (ds - dyaw * b / 2) / dt, dr / dt, dl / dt]
-        floor = n.odom_floor_m / dt
-        v_enc = np.abs([dr, dl]) / dt
+        z = [(ds + dyaw * b / 2) / dt, (ds - dyaw * b / 2) / dt, dr / dt, dl / dt]
+        floor2 = (n.odom_floor_m / dt) ** 2
+        e_r, e_l = n.odom_frac * (abs(dr) / dt), n.odom_frac * (abs(dl) / dt)  # encoder sigma
         v_fwd = abs(ds) / dt
         var_flow = ((p.flow_frac ** 2 + p.flow_scale_spread ** 2) * v_fwd ** 2
-                    + 2 * (n.yaw_sigma_rad * b / 2 / dt) ** 2 + floor ** 2)
-        self.ekf.predict()
-        self.ekf.update_speeds(z[1:], np.diag([var_flow, var_flow, *((n.odom_frac * v_enc) ** 2 + floor ** 2)]))
-        self.ekf.propagate()
-        self.ekf.update_heading(z[0], n.yaw_sigma_rad ** 2)
-        return self.ekf.pose
+                    + 2 * (n.yaw_sigma_rad * b / 2 / dt) ** 2 + floor2)
+        ekf = self.ekf
+        ekf.predict()
+        ekf.update_speeds(z, np.diag([var_flow, var_flow, e_r * e_r + floor2, e_l * e_l + floor2]))
+        ekf.propagate()
+        ekf.update_heading(yaw, n.yaw_sigma_rad ** 2)
+        return ekf.x[:3, 0].copy()
 
 
 def make_estimator(profile: str, track_width: float, control_dt: float, rng: np.random.Generator,

@@ -288,25 +288,38 @@ class RobotHandle:
         ``getBasePositionAndOrientation`` reports the base's centre of mass, not the
         URDF link frame; this undoes the inertial offset.
         """
+        lpos, m = self._link_frame()
+        return np.array(lpos, dtype=float), np.array(m, dtype=float).reshape(3, 3)
+
+    def _link_frame(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """The base frame as PyBullet's tuples: position and the row-major rotation matrix."""
         import pybullet as p
 
         pos, orn = p.getBasePositionAndOrientation(self.body_id, physicsClientId=self.client_id)
         lpos, lorn = p.multiplyTransforms(pos, orn, *self.inertial_to_link)
-        rot = np.asarray(p.getMatrixFromQuaternion(lorn), dtype=float).reshape(3, 3)
-        return np.asarray(lpos, dtype=float), rot
+        return lpos, p.getMatrixFromQuaternion(lorn)
 
-    def pose2d(self) -> np.ndarray:
-        """True planar pose ``[x, y, yaw]`` of the base frame (yaw in [-pi, pi])."""
-        pos, rot = self.base_frame()
-        return np.array([pos[0], pos[1], np.arctan2(rot[1, 0], rot[0, 0])])
+    def pose2d(self, frame: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """True planar pose ``[x, y, yaw]`` of the base frame (yaw in [-pi, pi]).
+
+        ``frame``: a :meth:`base_frame` of the current state, to save querying it again
+        (the same numbers).  ``yaw = arctan2(R[1, 0], R[0, 0])`` with numpy's
+        ``arctan2`` (its SIMD kernel and ``math.atan2`` differ in the last bit for some
+        inputs).
+        """
+        if frame is not None:
+            pos, rot = frame
+            return np.array([pos[0], pos[1], np.arctan2(rot[1, 0], rot[0, 0])])
+        lpos, m = self._link_frame()
+        return np.array([lpos[0], lpos[1], np.arctan2(m[3], m[0])])
 
     def wheel_angles(self) -> np.ndarray:
         """Joint angles ``[left, right]`` of the wheels (rad), as an encoder sees them."""
         import pybullet as p
 
-        states = p.getJointStates(self.body_id, [self.left_wheel, self.right_wheel],
-                                  physicsClientId=self.client_id)
-        return np.array([states[0][0], states[1][0]], dtype=float)
+        left, right = p.getJointStates(self.body_id, [self.left_wheel, self.right_wheel],
+                                       physicsClientId=self.client_id)
+        return np.array([left[0], right[0]], dtype=float)
 
 
 def load_into(client_id: int, pose=(0.0, 0.0, 0.0),

@@ -41,6 +41,7 @@ each distance.  ``IRModel(sigma_x=...)`` overrides the fitted value.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -52,6 +53,7 @@ K_M = 0.170  #: transfer constant: d = K_M / x (firmware: IR_mm = 170 / x)
 X_NOTHING = 0.24  #: ADC fraction at or below which the firmware reports "nothing"
 MAX_RANGE_M = round(K_M * 1000 / X_NOTHING) / 1000  #: 0.708 m, also the "nothing" value
 NO_OBJECT_MM = -1  #: the firmware's "nothing"
+_FEW = 8  #: up to this many readings, IRModel.measure works on Python floats
 
 
 def _fitted():
@@ -83,6 +85,10 @@ class IRModel:
     def measure(self, true_d, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Noisy reading(s) of true distance(s) ``true_d`` (m; ``inf`` = no hit).
 
+        A few readings (the robot's three, every control step) take a scalar path,
+        :meth:`_measure_few`, that gives the array path's numbers bit for bit (the
+        same IEEE operations in the same order; ``tests/test_sensors.py`` checks it).
+
         Returns
         -------
         ranges : numpy.ndarray
@@ -91,14 +97,45 @@ class IRModel:
             ``False`` where the firmware would report "nothing" (-1).
         """
         d = np.asarray(true_d, float)
+        noise = rng.normal(0.0, self.sigma_x, size=d.shape)
+        if d.size <= _FEW:
+            return self._measure_few(d, noise)
+        return self._measure_array(d, noise)
+
+    def _measure_array(self, d: np.ndarray, noise: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The range model on arrays: transfer curve, ADC noise and quantisation, cut-off."""
         x = self.k_m / np.maximum(d, self.min_range_m)  # inf (no hit) -> 0: dark
-        x = x + rng.normal(0.0, self.sigma_x, size=d.shape)
+        x = x + noise
         full = 2 ** self.adc_bits - 1
         x = np.clip(np.rint(x * full), 0, full) / full
         detected = x > self.x_nothing
         mm = np.rint(self.k_m * 1000 / np.maximum(x, self.x_nothing))
         ranges = np.where(detected, np.maximum(mm / 1000, self.min_range_m), self.max_range_m)
         return ranges, detected
+
+    def _measure_few(self, d: np.ndarray, noise: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`_measure_array` on Python floats (numpy's per-call cost dominates at 3 values).
+
+        ``round`` rounds half to even, as ``np.rint``; ``a if not a < b else b`` is
+        ``np.maximum(a, b)`` for non-NaN ``b`` (a NaN ``a`` propagates, as in numpy).
+        """
+        k, lo, xn = self.k_m, self.min_range_m, self.x_nothing
+        full = 2 ** self.adc_bits - 1
+        k_mm, far = k * 1000, self.max_range_m
+        ranges, detected = [], []
+        for di, ni in zip(d.ravel().tolist(), noise.ravel().tolist()):
+            x = k / (di if not di < lo else lo) + ni  # inf (no hit) -> 0: dark
+            q = x * full
+            x = (0 if q < 0 else min(round(q), full)) / full if q == q else q  # NaN stays NaN
+            seen = x > xn
+            detected.append(seen)
+            if seen:
+                r = round(k_mm / x) / 1000
+                ranges.append(r if not r < lo else lo)
+            else:
+                ranges.append(far)
+        return (np.array(ranges, dtype=float).reshape(d.shape),
+                np.array(detected, dtype=bool).reshape(d.shape))
 
 
 def to_firmware_mm(ranges, detected) -> np.ndarray:
@@ -137,7 +174,7 @@ def cast_rays(client_id: int, starts: np.ndarray, dirs: np.ndarray, length: floa
     frm = np.asarray(starts, float)
     to = frm + np.asarray(dirs, float) * length
     hits = p.rayTestBatch(frm.tolist(), to.tolist(), numThreads=1, physicsClientId=client_id)
-    dist = np.full(len(frm), np.inf)
+    dist = [math.inf] * len(frm)  # Python floats until the end (cheaper than numpy item writes)
     redo = []
     for i, hit in enumerate(hits):
         if hit[0] < 0:
@@ -156,7 +193,7 @@ def cast_rays(client_id: int, starts: np.ndarray, dirs: np.ndarray, length: floa
             for i, hit in zip(redo, nth):
                 if hit[0] >= 0 and hit[0] != ignore_body:
                     dist[i] = min(dist[i], hit[2] * length)
-    return dist, len(redo)
+    return np.array(dist, dtype=float), len(redo)
 
 
 class IRSensors:
@@ -183,14 +220,18 @@ class IRSensors:
         self.start_offset = float(start_offset)
         self.self_hits = 0
 
-    def rays_world(self) -> tuple[np.ndarray, np.ndarray]:
-        """Ray starts (the sensor origins) and unit directions in world coordinates."""
-        pos, rot = self.handle.base_frame()
+    def rays_world(self, frame: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Ray starts (the sensor origins) and unit directions in world coordinates.
+
+        ``frame``: the robot's :meth:`~evobot_sim.robot.RobotHandle.base_frame` in the
+        current state if the caller has it already (default: queried here).
+        """
+        pos, rot = self.handle.base_frame() if frame is None else frame
         return pos + self._local_pos @ rot.T, self._local_dir @ rot.T
 
-    def true_distances(self) -> np.ndarray:
+    def true_distances(self, frame: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         """Exact distance (m) from each sensor origin to the first obstacle, inf if none."""
-        starts, dirs = self.rays_world()
+        starts, dirs = self.rays_world(frame)
         starts = starts + dirs * self.start_offset
         d, self_hits = cast_rays(self.handle.client_id, starts, dirs,
                                  self.model.ray_length_m - self.start_offset,
@@ -198,8 +239,12 @@ class IRSensors:
         self.self_hits += self_hits
         return d + self.start_offset
 
-    def read(self, rng: np.random.Generator) -> IRReading:
-        """Cast the three rays and apply the range model with noise from ``rng``."""
-        true_d = self.true_distances()
+    def read(self, rng: np.random.Generator,
+             frame: tuple[np.ndarray, np.ndarray] | None = None) -> IRReading:
+        """Cast the three rays and apply the range model with noise from ``rng``.
+
+        ``frame``: as in :meth:`rays_world`.
+        """
+        true_d = self.true_distances(frame)
         ranges, detected = self.model.measure(true_d, rng)
         return IRReading(ranges, detected, true_d)

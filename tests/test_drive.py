@@ -115,3 +115,22 @@ def test_random_driving_is_stable_and_deterministic(model, plane_client):
     np.testing.assert_array_equal(a, b)  # same seed => identical trajectory
     assert tilt < math.radians(3)  # never tips over
     assert not np.array_equal(a, drive(8)[0])
+
+
+def test_cached_wheel_targets_are_the_direct_conversion(model, robot):
+    # command_tracks converts each (command, radius) once (speed, issue 4)
+    from evobot_sim.drive import HOLD_MM_S, _wheel_targets, command_tracks
+
+    for speeds in [*TRACK_SPEEDS_MM_S.values(), HOLD_MM_S, (33.3, -71.7)]:
+        for r in (model.wheel_radius, 0.031):
+            direct = wheel_speeds(speeds, r).tolist()
+            assert _wheel_targets(tuple(speeds), r) == tuple(direct)
+            assert _wheel_targets(tuple(speeds), r) == tuple(direct)  # from the cache
+    # any sequence of numbers is accepted, hashable or not, and drives the same wheels
+    for cmd in [(60.0, 140.0), np.array([60.0, 140.0]), [np.array(60.0), np.array(140.0)]]:
+        command_tracks(robot, cmd)
+        for _ in range(60):
+            p.stepSimulation(physicsClientId=robot.client_id)
+        w = [s[1] for s in p.getJointStates(robot.body_id, [robot.left_wheel, robot.right_wheel],
+                                            physicsClientId=robot.client_id)]
+        np.testing.assert_allclose(w, wheel_speeds((60.0, 140.0), model.wheel_radius), rtol=0.02)

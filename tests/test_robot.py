@@ -162,3 +162,26 @@ def test_non_driven_movable_joint_gets_its_motor_released(tmp_path, client):
     run_control_step(h, ControlTiming(), Action.STRAIGHT)
     w = p.getJointState(h.body_id, caster, physicsClientId=client)[1]
     assert w == pytest.approx(0.1 / 0.008, rel=0.15)  # rolls freely at v / r_caster
+
+
+def test_pose_and_encoders_equal_pybullets_own_numbers(model, client):
+    # pose2d / wheel_angles read PyBullet's tuples directly (speed, issue 4); the plain
+    # numpy form of the same formulas must give the same bits, with or without a frame
+    h = load_into(client, (0.3, -0.2, 0.7), model)
+    p.setJointMotorControlArray(h.body_id, [h.left_wheel, h.right_wheel], p.VELOCITY_CONTROL,
+                                targetVelocities=[3.0, -5.0], forces=[0.003, 0.003], physicsClientId=client)
+    for _ in range(120):
+        p.stepSimulation(physicsClientId=client)
+        com = p.getBasePositionAndOrientation(h.body_id, physicsClientId=client)
+        lpos, lorn = p.multiplyTransforms(*com, *h.inertial_to_link)
+        rot = np.asarray(p.getMatrixFromQuaternion(lorn), dtype=float).reshape(3, 3)
+        expected = np.array([lpos[0], lpos[1], np.arctan2(rot[1, 0], rot[0, 0])])
+        pos, rot_h = h.base_frame()
+        np.testing.assert_array_equal(pos, lpos)
+        np.testing.assert_array_equal(rot_h, rot)
+        np.testing.assert_array_equal(h.pose2d(), expected)
+        np.testing.assert_array_equal(h.pose2d((pos, rot_h)), expected)
+        states = p.getJointStates(h.body_id, [h.left_wheel, h.right_wheel], physicsClientId=client)
+        np.testing.assert_array_equal(h.wheel_angles(), [states[0][0], states[1][0]])
+    assert h.wheel_angles()[0] > 0.5 and h.wheel_angles()[1] < -0.5  # the wheels did turn
+    assert abs(h.pose2d()[2] - 0.7) > 0.1

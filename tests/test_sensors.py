@@ -126,3 +126,56 @@ def test_wall_beyond_the_cut_off_is_nothing(world):
     assert reading.true_distances[1] == pytest.approx(0.89, abs=1e-4)
     assert not reading.detected[1] and reading.ranges[1] == MAX_RANGE_M
     p.removeBody(wall, physicsClientId=h.client_id)
+
+
+def _exact_halves(full: int) -> list[float]:
+    """ADC fractions x (above the cut-off) whose x * full is exactly k + 0.5: np.rint rounds half to even."""
+    return [x for x in ((k + 0.5) / full for k in range(1000, 2400)) if x * full == int(x * full) + 0.5][:80]
+
+
+def test_the_three_reading_path_equals_the_array_path_bit_for_bit():
+    # measure() takes a scalar path for the robot's three readings (speed, issue 4)
+    rng = np.random.default_rng(5)
+    full = 2 ** IR.adc_bits - 1
+    halves = _exact_halves(full)
+    assert len(halves) >= 10
+    special = [np.inf, -np.inf, np.nan, 0.0, -0.1, IR.min_range_m, np.nextafter(IR.min_range_m, 0),
+               IR.k_m / IR.x_nothing, MAX_RANGE_M, 1e-300, 1e300]
+    cases = [rng.uniform(0.0, 1.2, 3) for _ in range(4000)] + [np.array(special)]
+    for model in (IR, IRModel(sigma_x=0.0), IRModel(sigma_x=0.05), IRModel(adc_bits=10, min_range_m=0.15)):
+        for d in cases:
+            noise = rng.normal(0.0, model.sigma_x, d.shape) if model.sigma_x else np.zeros(d.shape)
+            a_r, a_det = model._measure_array(d, noise)
+            f_r, f_det = model._measure_few(d, noise)
+            np.testing.assert_array_equal(f_r, a_r)
+            np.testing.assert_array_equal(f_det, a_det)
+            assert f_r.dtype == a_r.dtype and f_det.dtype == a_det.dtype and f_r.shape == d.shape
+        # ties of the ADC rounding: x * full == k + 0.5 exactly (dark input, the noise is x)
+        tie = np.array(halves)
+        dark = np.full(tie.shape, np.inf)
+        np.testing.assert_array_equal(model._measure_few(dark, tie)[0], model._measure_array(dark, tie)[0])
+    # and measure() itself: the same noise draws whichever path it takes
+    d = np.array([0.25, 0.41, np.inf])
+    r3, det3 = IR.measure(d, np.random.default_rng(8))
+    noise = np.random.default_rng(8).normal(0.0, IR.sigma_x, 3)
+    np.testing.assert_array_equal(r3, IR._measure_array(d, noise)[0])
+    many, _ = IR.measure(np.tile(d, 10), np.random.default_rng(8))  # the array path
+    np.testing.assert_array_equal(many[:3], r3)
+    r0, det0 = IR.measure(0.3, np.random.default_rng(8))  # a scalar keeps its 0-d shape
+    assert r0.shape == () and det0.shape == ()
+
+
+def test_a_given_base_frame_reads_the_same_as_a_queried_one(world):
+    h, ir = world
+    starts, dirs = ir.rays_world()
+    wall = _wall(h.client_id, starts[1] + dirs[1] * 0.4, h.pose2d()[2])
+    frame = h.base_frame()
+    for a, b in zip(ir.rays_world(frame), ir.rays_world()):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(ir.true_distances(frame), ir.true_distances())
+    r1, r2 = ir.read(np.random.default_rng(1), frame), ir.read(np.random.default_rng(1))
+    for a, b in zip(r1, r2):
+        np.testing.assert_array_equal(a, b)
+    assert r1.true_distances[1] == pytest.approx(0.39, abs=1e-4)
+    assert r1.true_distances.dtype == float and np.isinf(r1.true_distances[[0, 2]]).all()
+    p.removeBody(wall, physicsClientId=h.client_id)
