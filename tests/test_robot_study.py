@@ -69,12 +69,18 @@ def test_a_short_run_is_the_first_part_of_a_long_one(study):
     assert short["rewards"][0].sum() == short["return"][0]  # the per-step log is what the return sums
 
 
-def test_results_do_not_depend_on_the_worker_count(study, tmp_path):
-    out, s2 = study
-    s1 = run_robot_study(TINY, tmp_path, workers=1, progress=False)
+def _same_with_one_worker(cfg, two_workers, tmp_path, files=("runs.csv",)) -> None:
+    """The study rerun with 1 worker gives the 2-worker results and files, bit for bit."""
+    out, s2 = two_workers
+    s1 = run_robot_study(cfg, tmp_path, workers=1, progress=False)
     same = lambda a, b: json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)  # NaN-safe
     assert same(s1["results"], s2["results"]) and s1["source_tasks"] == s2["source_tasks"]
-    assert (tmp_path / "runs.csv").read_text() == (out / "runs.csv").read_text()
+    for f in files:
+        assert (tmp_path / f).read_text() == (out / f).read_text(), f
+
+
+def test_results_do_not_depend_on_the_worker_count(study, tmp_path):
+    _same_with_one_worker(TINY, study, tmp_path)
 
 
 def test_continual_study_extends_a_saved_knowledge_base(study, tmp_path):
@@ -157,12 +163,7 @@ def test_tiles_study_stores_tile_weights_under_the_tile_fingerprint(tiles_study,
 
 
 def test_tiles_results_do_not_depend_on_the_worker_count(tiles_study, tmp_path):
-    out, s2 = tiles_study
-    s1 = run_robot_study(TILES, tmp_path, workers=1, progress=False)
-    same = lambda a, b: json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)  # NaN-safe
-    assert same(s1["results"], s2["results"]) and s1["source_tasks"] == s2["source_tasks"]
-    assert (tmp_path / "runs.csv").read_text() == (out / "runs.csv").read_text()
-    assert (tmp_path / "curves.csv").read_text() == (out / "curves.csv").read_text()
+    _same_with_one_worker(TILES, tiles_study, tmp_path, files=("runs.csv", "curves.csv"))
 
 
 def test_zero_init_controls_and_no_state_carried_between_runs(tiles_study):

@@ -14,6 +14,7 @@ scale (10 runs x 1000 episodes, 1000 tasks for the scaling figure).
   scaling    fig. 6  SOM nodes needed to store many tasks, several G_T
   growth     fig. 7  e_a_max and its derivative vs N (square growth)
   controls   issue 6: task 5 at ε = 0.3 with greedy, zero-init, unrelated-KB and never-cut-trace controls
+  gsom-rules issue 6: GSOM growth with the paper's "mean" and the authors' "zero" new-error rule
   regenerate-goldens   rewrite tests/golden/*.csv and print what changed
 """
 
@@ -47,7 +48,7 @@ FULL = {
 FIGURE_STRATEGIES = ("epsilon_greedy", "som_advice", "greedy")
 PPR_SOURCE_EPISODES = {False: 30, True: 1000}
 SCALING = {False: dict(n_tasks=40, steps=3000), True: dict(n_tasks=1000, steps=10_000)}
-FIGURES = ("som-map", "returns", "advice", "sweep", "ppr", "scaling", "growth", "controls")
+FIGURES = ("som-map", "returns", "advice", "sweep", "ppr", "scaling", "growth", "controls", "gsom-rules")
 #: figures built on the 2D study's config (--runs/--episodes/--max-steps), and those with --order / --epsilon
 STUDY_FIGURES = ("som-map", "returns", "advice", "sweep", "ppr", "controls")
 ORDER_FIGURES = ("som-map", "returns", "advice", "sweep", "controls")
@@ -86,6 +87,11 @@ def register(sub) -> None:
         if name == "scaling":
             f.add_argument("--tasks", type=int, default=None, help="number of tasks (default 40; --full 1000)")
             f.add_argument("--thresholds", type=float, nargs="+", default=None, help="G_T values (default 0.3 0.5 0.7)")
+        if name == "gsom-rules":
+            f.add_argument("--seeds", type=int, default=None, help="seeds of the 5-task sequence (default 3; --full 10)")
+            f.add_argument("--long-seeds", type=int, default=None, help="seeds of the long sequence (default 1; --full 3)")
+            f.add_argument("--long-tasks", type=int, default=None, help="tasks of the long sequence (default 20; --full 60)")
+            f.add_argument("--max-nodes", type=int, default=None, help="node cap (default 100)")
         f.set_defaults(func=run)
     g = figs.add_parser("regenerate-goldens", help="rewrite the golden return curves of tests/golden/",
                         description="Rerun the small seeded golden runs and rewrite tests/golden/*.csv atomically.")
@@ -152,6 +158,13 @@ def run(args) -> int:
         from ..experiments.controls2d import ControlsConfig, run_controls
 
         summary = run_controls(ControlsConfig(study=_study(args)), out, **common)
+    elif fig == "gsom-rules":
+        from ..experiments.gsom_rules import GSOMRulesConfig, fig_gsom_rules
+
+        kw = {} if args.full else dict(seeds=3, long_seeds=1, long_tasks=20)
+        kw.update({k: v for k, v in (("seeds", args.seeds), ("long_seeds", args.long_seeds),
+                                     ("long_tasks", args.long_tasks), ("max_nodes", args.max_nodes)) if v is not None})
+        summary = fig_gsom_rules(GSOMRulesConfig(seed=args.seed, **kw), out, **common)  # bad values: InputError
     else:
         from ..experiments import figures2d
 
