@@ -40,6 +40,12 @@ def test_grid_writes_one_row_per_cell_strategy_and_target(grid):
     assert all(-30_000 <= float(r["return_per_100s_first_5s"]) <= 30_000 for r in rows)
     assert json.loads((out / "summary.json").read_text())["config"]["budgets_s"] == [5.0, 10.0]
     assert 0 < s["arena_check"]["evobot_open"]["close_share"] < 1
+    # SOM advice against each other strategy, per cell and window
+    assert set(s["som_advice_minus"]) == {f"evobot_open-{r}:som_advice-{o}:T1" for r in TINY.representations
+                                          for o in ("epsilon_greedy", "greedy")}
+    d = s["som_advice_minus"]["evobot_open-bins:som_advice-greedy:T1"]["first"]
+    som, greedy = (s["returns_per_100s"][f"evobot_open-bins:{x}:T1"]["first"][0] for x in ("som_advice", "greedy"))
+    assert d[0] == pytest.approx(som - greedy, abs=0.02)
 
 
 def test_each_cell_has_its_own_representation_kb_and_source_check(grid):

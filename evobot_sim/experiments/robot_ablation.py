@@ -44,7 +44,7 @@ from agents.knowledge_base import KnowledgeBase
 from agents.qlearning import QLambdaConfig
 
 from .. import plots
-from .report2d import _csv, mean_ci95, versions
+from .report2d import _csv, mean_ci95, paired_auc, versions
 from .robot_study import RobotStudyConfig, _explore_job, _target_job
 from .runner import Job, run_jobs
 
@@ -194,7 +194,7 @@ def run_ablation(cfg: AblationConfig, out_dir: str | Path, workers: int = 2, pro
 def _report(cfg: AblationConfig, out: Path, studies, jobs, results, source, arena_check) -> dict:
     hz = RobotStudyConfig().control_hz
     first = float(cfg.budgets_s[0])
-    rows, table = [], {}
+    rows, table, diffs, per_run = [], {}, {}, {}
     for c in cfg.cells:
         for st in cfg.strategies:
             mine = [r for j, r in zip(jobs, results)
@@ -203,6 +203,7 @@ def _report(cfg: AblationConfig, out: Path, studies, jobs, results, source, aren
                 continue
             for k, target in enumerate(cfg.targets):
                 w = windows(np.stack([m["rewards"][k] for m in mine]), hz, first)
+                per_run[(c, st, target)] = w
                 goals = np.array([m["goals"][k] for m in mine], float)
                 entry = {}
                 for key in ("first", "all", "last"):
@@ -212,6 +213,13 @@ def _report(cfg: AblationConfig, out: Path, studies, jobs, results, source, aren
                 table[f"{_cell_name(*c)}:{st}:{target}"] = entry
                 rows.append([c[1], c[0], target, st, len(mine), *entry["first"], *entry["all"], *entry["last"],
                              entry["goals"], source[c]["transfer_evaluable"], arena_check[c[1]]["close_share"]])
+    # SOM advice against each other strategy, per cell, target and window (Welch 95% CI over runs)
+    for (c, st, target), w in per_run.items():
+        ref = per_run.get((c, "som_advice", target))
+        if st == "som_advice" or ref is None:
+            continue
+        diffs[f"{_cell_name(*c)}:som_advice-{st}:{target}"] = {
+            key: [paired_auc(ref[key][:, None], w[key][:, None])[f] for f in ("diff", "diff_ci95")] for key in w}
     head = ["arena", "representation", "target", "strategy", "runs", f"return_per_100s_first_{first:g}s", "ci95",
             f"return_per_100s_all_{cfg.run_s:g}s", "ci95", f"return_per_100s_last_{first:g}s", "ci95",
             "goals_per_run", "source_beats_random", "arena_close_share"]
@@ -219,6 +227,7 @@ def _report(cfg: AblationConfig, out: Path, studies, jobs, results, source, aren
     _figure(cfg, out, rows)
     return {"study": "robot_ablation", "config": cfg.to_dict(), "versions": versions(), "arena_check": arena_check,
             "source_check": {_cell_name(*c): v for c, v in source.items()}, "returns_per_100s": table,
+            "som_advice_minus": diffs,
             "files": ["ablation.png", "ablation.csv", "arena_check.png", "arena_check.csv", "summary.json"]}
 
 
