@@ -59,7 +59,7 @@ from .nav import GoalNav
 from .paper2d import Paper2DConfig
 from .report2d import _csv, mean_ci95, write_figure
 from .runner import Job, _load, job_key, run_jobs
-from .storage2d import ScalingConfig
+from .storage2d import ScalingConfig, learn_from_random_stream
 from .storage2d import _learn_job as _learn_discs_job
 
 __all__ = ["PAPER_SIDE", "GSOMRulesConfig", "fig_gsom_rules", "learn_paper_tasks", "store_batch", "store_online"]
@@ -152,19 +152,7 @@ def learn_paper_tasks(cfg: GSOMRulesConfig, seed: int, representation: str) -> t
     learner = ParallelQLambda(1, len(names), world.n_actions, spec.n_features, cfg.qlambda,
                               np.random.default_rng([seed, 81]))
     stream = np.random.default_rng([seed, 82])
-    everyone = np.ones(1, bool)
-    phi = None
-    for t in range(cfg.steps):
-        if t % cfg.restart_every == 0:
-            env.reset(stream, everyone)
-            learner.reset_traces()
-            phi = env.features()
-        a = stream.integers(0, world.n_actions, size=1)
-        rewards, reached = env.step(a)
-        phi_next = env.features()
-        learner.update(phi, a, rewards, phi_next, reached)
-        phi = phi_next
-    learner.check_finite()
+    learn_from_random_stream(env, learner, stream, cfg.steps, cfg.restart_every)
     return np.stack([learner.weights(k)[0].ravel() for k in range(len(names))]), names
 
 

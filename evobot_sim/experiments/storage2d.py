@@ -40,7 +40,7 @@ from .paper2d import Paper2DConfig
 from .report2d import write_figure
 from .runner import Job, job_key, run_jobs
 
-__all__ = ["ScalingConfig", "GrowthConfig", "fig_scaling", "fig_growth"]
+__all__ = ["ScalingConfig", "GrowthConfig", "fig_scaling", "fig_growth", "learn_from_random_stream"]
 
 
 @dataclass(frozen=True)
@@ -85,20 +85,30 @@ def _learn_job(cfg: dict, tasks: list[int]) -> dict:
     learner = ParallelQLambda(1, len(goals), world.n_actions, spec.n_features, c.qlambda,
                               np.random.default_rng([c.seed, 62, tasks[0]]))
     stream = np.random.default_rng([c.seed, 63])  # the same behaviour for every chunk
+    learn_from_random_stream(env, learner, stream, c.steps, c.restart_every)
+    return {"weights": np.stack([learner.weights(t)[0].ravel() for t in range(len(goals))])}
+
+
+def learn_from_random_stream(env: GoalNav, learner: ParallelQLambda, stream: np.random.Generator, steps: int,
+                             restart_every: int) -> None:
+    """Off-policy Q(λ) of all of ``env``'s tasks from one random-behaviour stream (ε = 1, one agent).
+
+    The agent is re-placed at a random position (traces cleared) every ``restart_every``
+    steps; the behaviour ignores Q, so the stream depends on ``stream`` only.
+    """
     everyone = np.ones(1, bool)
     phi = None
-    for t in range(c.steps):
-        if t % c.restart_every == 0:
+    for t in range(steps):
+        if t % restart_every == 0:
             env.reset(stream, everyone)
             learner.reset_traces()
             phi = env.features()
-        a = stream.integers(0, world.n_actions, size=1)
+        a = stream.integers(0, env.n_actions, size=1)
         rewards, reached = env.step(a)
         phi_next = env.features()
         learner.update(phi, a, rewards, phi_next, reached)
         phi = phi_next
     learner.check_finite()
-    return {"weights": np.stack([learner.weights(t)[0].ravel() for t in range(len(goals))])}
 
 
 def _kb_job(cfg: dict, threshold: float, weights_files: list[str], weights_keys: list[str]) -> dict:
