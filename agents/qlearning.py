@@ -157,6 +157,7 @@ class ParallelQLambda:
         BT, AF = self.B * self.W.shape[1], self.A * self.F
         # (B·T, A·F) views for the single-agent path (W and E are replaced only by add_tasks, which calls _alloc)
         self._W2, self._E2, self._tmp2 = self.W.reshape(BT, AF), self.E.reshape(BT, AF), self._tmp.reshape(BT, AF)
+        self._rows = list(zip(self._E2, self._tmp2))  # per-task row views: a scalar multiply per row beats a broadcast column
 
     @property
     def T(self) -> int:
@@ -290,14 +291,13 @@ class ParallelQLambda:
         qq = qq.reshape(T, A, 2)
         q_sa = qq[:, a, 0]  # (T,)
         q_max = qq.max(axis=1)  # (T, 2)
-        term = np.asarray(terminal, bool)[0]
+        term = terminal[0] if isinstance(terminal, np.ndarray) and terminal.dtype == bool else np.asarray(terminal, bool)[0]
         any_term = term.any()
         q_next = np.where(term, 0.0, q_max[:, 1]) if any_term else q_max[:, 1]
         delta = reward[0] + cfg.gamma * q_next - q_sa
         if cfg.cut_traces:
-            cut = q_sa < q_max[:, 0]
-            if cut.any():
-                E[0][cut] = 0.0
+            for t in (q_sa < q_max[:, 0]).nonzero()[0].tolist():
+                self._E2[t].fill(0.0)
         cols = phi[0].nonzero()[0]
         vals = phi[0, cols]
         if cfg.trace == "replacing":
@@ -305,7 +305,8 @@ class ParallelQLambda:
         else:
             E[0, :, a, cols] += vals[:, None]
         alpha = _step_size(cfg, None, vals, 1)
-        np.multiply(self._E2, (alpha * delta)[:, None], out=self._tmp2)
+        for (e, out), step in zip(self._rows, (alpha * delta).tolist()):
+            np.multiply(e, step, out=out)
         self._W2 += self._tmp2
         if any_term:
             self._E2 *= np.where(term, 0.0, cfg.gamma * cfg.lam)[:, None]
