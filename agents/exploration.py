@@ -26,6 +26,9 @@ Strategies here
     to the current target weights, otherwise greedily w.r.t. the target.  The winner is
     recomputed every step (``winner="step"``, Algorithm 2 as printed) or once at the start
     of each episode (``winner="episode"``, the authors' ``Q_learn_clustering.m``).
+:class:`ZeroTieSOMAdvice`
+    SOM advice whose winner, for an all-zero target vector (cosine 0 to every node), is a
+    node drawn at random instead of always node 0 (the zero-initialised control, issue 6).
 :class:`EpsilonBetaGreedy`
     Discussion: random with probability ε, SOM advice with β, greedy otherwise.
 :class:`SimilarityGatedAdvice`
@@ -43,12 +46,12 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from .similarity import cosine_to_rows
+from .similarity import cosine_to_rows, row_norms
 
 __all__ = [
     "GREEDY", "RANDOM", "ADVICE", "REUSE", "SOURCE_NAMES",
     "Decision", "KnowledgeSource", "ExplorationStrategy", "greedy_actions",
-    "EpsilonGreedy", "SOMAdvice", "EpsilonBetaGreedy", "SimilarityGatedAdvice",
+    "EpsilonGreedy", "SOMAdvice", "ZeroTieSOMAdvice", "EpsilonBetaGreedy", "SimilarityGatedAdvice",
 ]
 
 GREEDY, RANDOM, ADVICE, REUSE = 0, 1, 2, 3
@@ -206,6 +209,38 @@ class SOMAdvice(_Advised):
 
     def describe(self):
         return {**super().describe(), "epsilon": self.epsilon}
+
+
+class ZeroTieSOMAdvice(SOMAdvice):
+    """SOM advice (Algorithm 2) whose winner search breaks the zero-vector tie at random.
+
+    Eq. 1 is undefined for a zero vector; :mod:`agents.similarity` gives it cosine 0 to
+    every node, and ``argmax`` would then always pick node 0.  Here an agent whose
+    target weights are all zero gets a node drawn uniformly from its knowledge base with
+    the strategy's generator (like greedy ties, :func:`greedy_actions`);
+    its cosine is reported as 0.  Agents with non-zero weights are untouched, and no
+    random number is drawn unless some agent's weights are zero.
+    """
+
+    name = "som_advice_zero"
+
+    def start_episode(self, W, rng, mask=None):
+        self._rng = rng
+        super().start_episode(W, rng, mask)
+
+    def select(self, q, W, phi, rng):
+        self._rng = rng
+        return super().select(q, W, phi, rng)
+
+    def _winners(self, W):
+        win, cos = super()._winners(W)
+        zero = row_norms(W.reshape(W.shape[0], -1)) == 0.0
+        if zero.any():
+            kbs = self.kb if isinstance(self.kb, (list, tuple)) else [self.kb] * len(win)
+            win = win.copy()
+            for b in np.flatnonzero(zero):
+                win[b] = self._rng.integers(0, len(kbs[b].nodes))
+        return win, cos
 
 
 class EpsilonBetaGreedy(_Advised):

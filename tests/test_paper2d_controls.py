@@ -14,12 +14,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from agents.exploration import SOMAdvice
+from agents.exploration import SOMAdvice, ZeroTieSOMAdvice
 from agents.gsom import GSOMConfig
 from evobot_sim.cli import main
 from evobot_sim.experiments.controls2d import VARIANTS, ControlsConfig, run_controls
-from evobot_sim.experiments.paper2d import (STRATEGIES, Paper2DConfig, ZeroTieSOMAdvice, _RandomMap, discover_tasks,
-                                            merge_results, sequence_jobs)
+from evobot_sim.experiments.paper2d import (STRATEGIES, Paper2DConfig, _RandomMap, discover_tasks, merge_results,
+                                            sequence_jobs)
 from evobot_sim.experiments.report2d import on_step_grid
 from evobot_sim.experiments.runner import run_jobs
 

@@ -27,7 +27,7 @@ the paper left out, appended so the first two keep their seeds and numbers):
     zero-initialised weights (``QLambdaConfig.init="zeros"``).  A zero target vector has
     cosine 0 (Eq. 1, :mod:`agents.similarity`) to every node: the winner is then a tie
     over all nodes, broken uniformly at random with the learning stream
-    (:class:`ZeroTieSOMAdvice`; the same rule as greedy ties).  This happens at the start of
+    (:class:`agents.exploration.ZeroTieSOMAdvice`; the same rule as greedy ties).  This happens at the start of
     each task's first episode; the weights are non-zero after the first −10 step.  The
     first task's advice still comes from the random initial 2x2 map.
 ``som_advice_unrelated``
@@ -52,8 +52,7 @@ import numpy as np
 
 from agents.clustering import AdaptiveClustering
 from agents.episodes import learn
-from agents.exploration import EpsilonGreedy, SOMAdvice
-from agents.similarity import row_norms
+from agents.exploration import EpsilonGreedy, SOMAdvice, ZeroTieSOMAdvice
 from agents.features import FeatureSpec
 from agents.gsom import GSOMConfig
 from agents.knowledge_base import KnowledgeBase
@@ -65,7 +64,7 @@ from .nav import EndMask, GoalNav
 from .runner import Job, run_jobs
 
 __all__ = ["Paper2DConfig", "discover_tasks", "run_sequences", "run_paper2d", "merge_results", "STRATEGIES",
-           "PAPER_STRATEGIES", "LOGGED", "ZeroTieSOMAdvice"]
+           "PAPER_STRATEGIES", "LOGGED"]
 
 #: the paper's two strategies (the default of :class:`Paper2DConfig`)
 PAPER_STRATEGIES = ("epsilon_greedy", "som_advice")
@@ -167,38 +166,6 @@ def discover_tasks(cfg: Paper2DConfig) -> tuple[list[tuple[int, ...]], list[str]
         perm = np.argsort(rank, kind="stable")
         patterns, names = [patterns[i] for i in perm], [names[i] for i in perm]
     return patterns, names
-
-
-class ZeroTieSOMAdvice(SOMAdvice):
-    """SOM advice (Algorithm 2) whose winner search breaks the zero-vector tie at random.
-
-    Eq. 1 is undefined for a zero vector; :mod:`agents.similarity` gives it cosine 0 to
-    every node, and ``argmax`` would then always pick node 0.  Here an agent whose
-    target weights are all zero gets a node drawn uniformly from its knowledge base with
-    the strategy's generator (like greedy ties, :func:`agents.exploration.greedy_actions`);
-    its cosine is reported as 0.  Agents with non-zero weights are untouched, and no
-    random number is drawn unless some agent's weights are zero.
-    """
-
-    name = "som_advice_zero"
-
-    def start_episode(self, W, rng, mask=None):
-        self._rng = rng
-        super().start_episode(W, rng, mask)
-
-    def select(self, q, W, phi, rng):
-        self._rng = rng
-        return super().select(q, W, phi, rng)
-
-    def _winners(self, W):
-        win, cos = super()._winners(W)
-        zero = row_norms(W.reshape(W.shape[0], -1)) == 0.0
-        if zero.any():
-            kbs = self.kb if isinstance(self.kb, (list, tuple)) else [self.kb] * len(win)
-            win = win.copy()
-            for b in np.flatnonzero(zero):
-                win[b] = self._rng.integers(0, len(kbs[b].nodes))
-        return win, cos
 
 
 class _RandomMap:
