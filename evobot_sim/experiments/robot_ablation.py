@@ -45,7 +45,7 @@ from agents.qlearning import QLambdaConfig
 
 from .. import plots
 from .report2d import _csv, mean_ci95, paired_auc, versions
-from .robot_study import RobotStudyConfig, _explore_job, _target_job
+from .robot_study import RobotStudyConfig, _explore_job, _target_job, arena_summary, check_sources, source_names
 from .runner import Job, run_jobs
 
 __all__ = ["AblationConfig", "run_ablation"]
@@ -123,7 +123,7 @@ def run_ablation(cfg: AblationConfig, out_dir: str | Path, workers: int = 2, pro
     """Run the grid; write ``ablation.csv`` / ``.png``, ``arena_check.*``, ``cells/*/`` and ``summary.json``; return the summary."""
     from ..arena_check import close_share, write_arena_report
     from ..world import resolve_layout
-    from .source_check import source_policy_check, write_source_report
+    from .source_check import write_source_report
 
     t0 = time.perf_counter()
     out = Path(out_dir)
@@ -133,9 +133,7 @@ def run_ablation(cfg: AblationConfig, out_dir: str | Path, workers: int = 2, pro
     # 1. arena check: how much of the floor counts as "close"
     checks = [close_share(layouts[a], n_poses=cfg.arena_poses, seed=cfg.seed) for a in cfg.arenas]
     write_arena_report(checks, out)
-    arena_check = {a: {"close_share": round(c.close_share, 4), "close_share_noisy": round(c.close_share_noisy, 4),
-                       "gated_share": round(c.gated_share, 4), "n_free": c.n_free, "line": c.line()}
-                   for a, c in zip(cfg.arenas, checks)}
+    arena_check = {a: arena_summary(c) for a, c in zip(cfg.arenas, checks)}
 
     # 2. one exploration per cell (paper: 1 h of random driving), all cells in one pool
     studies = {c: cfg.study(*c) for c in cfg.cells}
@@ -148,10 +146,9 @@ def run_ablation(cfg: AblationConfig, out_dir: str | Path, workers: int = 2, pro
     for c in cfg.cells:
         rep, arena = c
         s, e = studies[c], explored[c]
-        stim = [x.name for x in layouts[arena].stimuli]
-        names = ["+".join(n for n, b in zip(stim, p) if b > 0.5) for p in e["patterns"]]
+        names = source_names(layouts[arena], e["patterns"])
         W = e["weights"]
-        fingerprint = FeatureSpec.robot(rep, size=layouts[arena].width, n_env=len(stim)).fingerprint
+        fingerprint = FeatureSpec.robot(rep, size=layouts[arena].width, n_env=len(layouts[arena].stimuli)).fingerprint
         cell_dir = out / "cells" / _cell_name(*c)
         cell_dir.mkdir(parents=True, exist_ok=True)
         kb = KnowledgeBase(5, W.shape[1] // 5, fingerprint, s.gsom, seed=s.seed)
@@ -160,14 +157,8 @@ def run_ablation(cfg: AblationConfig, out_dir: str | Path, workers: int = 2, pro
         kb.save(cell_dir / "knowledge_base.npz")
         kbs[c] = (str(cell_dir / "knowledge_base.npz"),
                   hashlib.sha256((cell_dir / "knowledge_base.npz").read_bytes()).hexdigest()[:16])
-        goals = {g.name for g in layouts[arena].goals}
-        keep = [k for k, n in enumerate(names) if n in goals]
-        if keep:
-            res = source_policy_check(W[keep], [names[k] for k in keep], arena=arena, n_starts=cfg.source_starts,
-                                      horizon_s=cfg.source_horizon_s, seed=cfg.seed,
-                                      env_kwargs={"physics": s.physics, "localization_profile": s.localization,
-                                                  "representation": rep},
-                                      workers=workers, progress=progress, folder=out)
+        res = check_sources(s, layouts[arena], W, names, workers, progress, out)
+        if res is not None:
             write_source_report(res, cell_dir)
             source[c] = {"verdict": res["verdict"], "transfer_evaluable": res["transfer_evaluable"],
                          "tasks": {n: {"stored_reach": t["stored"]["reach_rate"], "random_reach": t["random"]["reach_rate"],
@@ -192,7 +183,7 @@ def run_ablation(cfg: AblationConfig, out_dir: str | Path, workers: int = 2, pro
 
 
 def _report(cfg: AblationConfig, out: Path, studies, jobs, results, source, arena_check) -> dict:
-    hz = RobotStudyConfig().control_hz
+    hz = studies[cfg.cells[0]].control_hz  # every cell's study shares it
     first = float(cfg.budgets_s[0])
     rows, table, diffs, per_run = [], {}, {}, {}
     for c in cfg.cells:

@@ -267,7 +267,7 @@ def run_robot_study(cfg: RobotStudyConfig, out_dir: str | Path, workers: int = 2
     (explored,) = run_jobs([Job(_explore_job, {"cfg": cfg.to_dict()}, "explore")], out, workers=1,
                            progress=progress, desc="exploration")
     patterns = explored["patterns"]
-    names = ["+".join(s for s, b in zip(stim, p) if b > 0.5) for p in patterns]
+    names = source_names(layout, patterns)
     W = explored["weights"]
     A, F = 5, spec.n_features  # = W.shape[1] // 5
     kb = base if base is not None else KnowledgeBase(A, F, fingerprint, cfg.gsom, seed=cfg.seed)
@@ -307,23 +307,45 @@ def _save_source_weights(path: Path, W, names, patterns, cfg: RobotStudyConfig, 
     atomic_write_bytes(path, buf.getvalue())
 
 
-def _checks(cfg: RobotStudyConfig, out: Path, layout, W, names, workers: int, progress: bool) -> dict:
-    """Issue 8's arena check and source-policy check, written into the report folder; their summary entries."""
-    from ..arena_check import close_share, write_arena_report
-    from .source_check import source_policy_check, write_source_report
+def source_names(layout, patterns) -> list[str]:
+    """A discovered pattern's name: the stimuli it holds, joined by "+" (e.g. "S1", "S1+S2")."""
+    stim = [s.name for s in layout.stimuli]
+    return ["+".join(s for s, b in zip(stim, p) if b > 0.5) for p in patterns]
 
-    chk = close_share(layout, n_poses=cfg.arena_poses, seed=cfg.seed)
-    write_arena_report([chk], out)
-    arena = {k: v for k, v in chk.to_dict().items() if k not in ("grid_close", "grid_count")}
-    arena["line"] = chk.line()
+
+def arena_summary(chk) -> dict:
+    """An :class:`~evobot_sim.arena_check.ArenaCheck` for a summary.json: its numbers and printable line, no maps."""
+    out = {k: v for k, v in chk.to_dict().items() if k not in ("grid_close", "grid_count")}
+    out["line"] = chk.line()
+    return out
+
+
+def check_sources(cfg: RobotStudyConfig, layout, W, names, workers: int, progress: bool, folder) -> dict | None:
+    """The source-policy check of the discovered tasks that are goals of the layout (None if there is none)."""
+    from .source_check import source_policy_check
+
     goals = {g.name for g in layout.goals}
     keep = [k for k, n in enumerate(names) if n in goals]  # a combined pattern ("S1+S2") is no goal
     if not keep:
-        return {"arena_check": arena, "source_check": {"verdict": "no source task to check", "transfer_evaluable": False}}
-    src = source_policy_check(W[keep], [names[k] for k in keep], arena=cfg.arena, n_starts=cfg.source_starts,
-                              horizon_s=cfg.source_horizon_s, seed=cfg.seed,
-                              env_kwargs=dict(physics=cfg.physics, control_hz=cfg.control_hz,
-                                              localization_profile=cfg.localization, representation=cfg.representation),
-                              workers=workers, progress=progress, folder=out)
+        return None
+    return source_policy_check(W[keep], [names[k] for k in keep], arena=cfg.arena, n_starts=cfg.source_starts,
+                               horizon_s=cfg.source_horizon_s, seed=cfg.seed,
+                               env_kwargs=dict(physics=cfg.physics, control_hz=cfg.control_hz,
+                                               localization_profile=cfg.localization,
+                                               representation=cfg.representation),
+                               workers=workers, progress=progress, folder=folder)
+
+
+def _checks(cfg: RobotStudyConfig, out: Path, layout, W, names, workers: int, progress: bool) -> dict:
+    """Issue 8's arena check and source-policy check, written into the report folder; their summary entries."""
+    from ..arena_check import close_share, write_arena_report
+    from .source_check import write_source_report
+
+    chk = close_share(layout, n_poses=cfg.arena_poses, seed=cfg.seed)
+    write_arena_report([chk], out)
+    src = check_sources(cfg, layout, W, names, workers, progress, out)
+    if src is None:
+        return {"arena_check": arena_summary(chk),
+                "source_check": {"verdict": "no source task to check", "transfer_evaluable": False}}
     write_source_report(src, out)
-    return {"arena_check": arena, "source_check": {k: v for k, v in src.items() if k != "episodes"}}
+    return {"arena_check": arena_summary(chk), "source_check": {k: v for k, v in src.items() if k != "episodes"}}

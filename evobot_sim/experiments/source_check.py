@@ -317,7 +317,7 @@ def weights_from_study(folder) -> tuple[np.ndarray, list[str], dict]:
         and representation when the config has one)
     """
     from ..world import resolve_layout
-    from .robot_study import RobotStudyConfig, _explore_job
+    from .robot_study import RobotStudyConfig, _explore_job, source_names
     from .runner import _load
 
     d = Path(folder)
@@ -332,9 +332,7 @@ def weights_from_study(folder) -> tuple[np.ndarray, list[str], dict]:
     res = _load(path) if path.is_file() else None
     if res is None or "weights" not in res or "patterns" not in res:
         raise InputError(f"{path}: the exploration result of this study is missing or unreadable")
-    layout = resolve_layout(cfg.arena)
-    stim = [s.name for s in layout.stimuli]
-    names = ["+".join(s for s, b in zip(stim, p) if b > 0.5) for p in np.asarray(res["patterns"])]
+    names = source_names(resolve_layout(cfg.arena), np.asarray(res["patterns"]))
     env_kwargs = {"physics": cfg.physics, "control_hz": cfg.control_hz, "localization_profile": cfg.localization}
     if getattr(cfg, "representation", None) is not None:
         env_kwargs["representation"] = cfg.representation
