@@ -48,7 +48,12 @@ w_j = β_j·w0_j + Σ_m C_jm·x_m exactly and a step costs O(N·M) given X·Xᵀ
 basis is all inputs if M ≤ D/2 (the knowledge base), else blocks of the next 32 draws.
 Per-step products use ``np.einsum``: threaded OpenBLAS made small products up to 3.6×
 slower on this shared 2-core machine.  64 nodes × 4015-dim, 65 inputs, 1000 passes:
-"coef" ≈ 3 s, "direct" ≈ 60 s.
+"coef" ≈ 3 s, "direct" ≈ 60 s.  ``"span"`` (:mod:`agents.gsom_span`, opt-in through
+``GSOMConfig.engine``): coefficients over [initial nodes; inputs] with the node·input
+products kept up to date, one small matrix product per step; for small maps with few
+inputs (the knowledge base's 4-16 nodes: ≈ 0.45-0.5× the "coef" time, ``evobot-sim bench
+kb``); its cost grows as N²·(N+2M) per step, so "auto" never picks it.  Figure 6 uses it;
+the other studies keep "auto", so their numbers stay those already reported.
 """
 
 from __future__ import annotations
@@ -64,11 +69,12 @@ import numpy as np
 from .growth_analysis import de_a_max_dN, e_a_max, square_growth  # noqa: F401  (re-exported)
 from .similarity import cosine_to_rows, row_norms
 
-__all__ = ["GSOMConfig", "TrainLog", "GSOM", "e_a_max", "de_a_max_dN", "square_growth"]
+__all__ = ["GSOMConfig", "TrainLog", "GSOM", "ENGINES", "grow_square_rows", "e_a_max", "de_a_max_dN", "square_growth"]
 
 _TINY = 1e-300
 _REFRESH = 128  # exact norm refresh every this many updates (coef engine: at least every M)
 _BLOCK = 32  # coefficient basis = the next _BLOCK draws when the input set is large
+ENGINES = ("auto", "direct", "coef", "span")
 
 
 @dataclass(frozen=True)
@@ -91,6 +97,9 @@ class GSOMConfig:
         No growth beyond this many nodes (memory limit).
     h_cutoff : float
         Neighbourhood values h below this are treated as 0.
+    engine : {"auto", "direct", "coef", "span"}
+        How :meth:`GSOM.train` computes (not a hyperparameter: the engines give the same
+        map up to rounding; module docstring).
     """
 
     initial_nodes: int = 4
@@ -104,6 +113,7 @@ class GSOMConfig:
     new_error: str = "zero"
     max_nodes: int | None = None
     h_cutoff: float = 1e-6
+    engine: str = "auto"
 
     def __post_init__(self) -> None:
         n, cap = self.initial_nodes, self.max_nodes
@@ -120,6 +130,7 @@ class GSOMConfig:
             "new_error": (self.new_error in ("mean", "zero"), "'mean' or 'zero'"),
             "max_nodes": (cap is None or isinstance(cap, integral) and cap >= n, "None or an integer >= initial_nodes"),
             "h_cutoff": (isinstance(self.h_cutoff, real) and 0 <= self.h_cutoff < 1, "in [0, 1)"),
+            "engine": (self.engine in ENGINES, f"one of {ENGINES}"),
         }
         for name, (ok, what) in checks.items():
             if not ok:
@@ -176,6 +187,28 @@ class TrainLog:
         return d
 
 
+def grow_square_rows(rows: np.ndarray, side: int) -> np.ndarray:
+    """Square growth (Section 3.1) of per-node rows (side², L) → ((side+1)², L).
+
+    A column east and a row south; a new node is the mean of its *existing*
+    8-neighbours in the old map (``neighbour_indices.m``), the new corner the old corner.
+    Linear in the rows, so it applies to weights and to coefficients alike.
+    """
+    s, L = side, rows.shape[1]
+    old = rows.reshape(s, s, L)
+    new = np.empty((s + 1, s + 1, L))
+    new[:s, :s] = old
+
+    def neighbour_mean(line: np.ndarray) -> np.ndarray:  # mean of line[k-1..k+1] that exist
+        p, o = np.pad(line, ((1, 1), (0, 0))), np.pad(np.ones(len(line)), 1)
+        return (p[:-2] + p[1:-1] + p[2:]) / (o[:-2] + o[1:-1] + o[2:])[:, None]
+
+    new[:s, s] = neighbour_mean(old[:, s - 1])  # east column: old neighbours in column s-1
+    new[s, :s] = neighbour_mean(old[s - 1, :])  # south row: old neighbours in row s-1
+    new[s, s] = old[s - 1, s - 1]  # new corner: only the old corner exists
+    return new.reshape((s + 1) ** 2, L)
+
+
 class GSOM:
     """A square growing SOM with cosine winners (Algorithm 1).
 
@@ -217,6 +250,7 @@ class GSOM:
         self._dots, self._nrm, self._cos = np.empty(N), np.empty(N), np.empty(N)
         self._buf = None  # allocated lazily by the direct engine
         self._coef = None
+        self._span = None  # a SpanEngine while "span" trains (self._W is then stale)
 
     @property
     def nodes(self) -> np.ndarray:
@@ -323,7 +357,10 @@ class GSOM:
         self._coef = (X, K, X @ self._W.T, np.ones(N), np.zeros((N, M)))  # X, K, G0ᵀ, β, C
 
     def _materialise(self) -> None:
-        """Leave coefficient space: w_j = β_j·w0_j + Σ_m C_jm·x_m."""
+        """Leave coefficient space: w_j = β_j·w0_j + Σ_m C_jm·x_m (span engine: W = C·b)."""
+        if self._span is not None:
+            self._set_nodes(self._span.weights())
+            return
         if self._coef is None:
             return
         X, K, _, beta, C = self._coef
@@ -359,28 +396,21 @@ class GSOM:
         """Square growth (Section 3.1): new column east, new row south.  False if capped."""
         if not self.can_grow():
             return False
-        coef = self._coef
-        self._materialise()  # growth acts on the real weights
-        s, D = self._side, self._W.shape[1]
-        old = self._W.reshape(s, s, D)
-        new = np.empty((s + 1, s + 1, D))
-        new[:s, :s] = old
-
-        def neighbour_mean(line: np.ndarray) -> np.ndarray:  # mean of line[k-1..k+1] that exist
-            p, o = np.pad(line, ((1, 1), (0, 0))), np.pad(np.ones(len(line)), 1)
-            return (p[:-2] + p[1:-1] + p[2:]) / (o[:-2] + o[1:-1] + o[2:])[:, None]
-
-        new[:s, s] = neighbour_mean(old[:, s - 1])  # east column: old neighbours in column s-1
-        new[s, :s] = neighbour_mean(old[s - 1, :])  # south row: old neighbours in row s-1
-        new[s, s] = old[s - 1, s - 1]  # new corner: only the old corner exists
+        s = self._side
         e_old = self._e.reshape(s, s)
         fill = e_old.mean() if self.config.new_error == "mean" else 0.0
         e_new = np.full((s + 1, s + 1), fill)
         e_new[:s, :s] = e_old
-        self._set_nodes(new.reshape((s + 1) ** 2, D))
+        if self._span is not None:  # the span engine grows its coefficient rows (same rule)
+            self._span.grow()
+            self._side = s + 1
+        else:
+            coef = self._coef
+            self._materialise()  # growth acts on the real weights
+            self._set_nodes(grow_square_rows(self._W, s))
+            if coef is not None:
+                self._coef_start(coef[0], coef[1])
         self._e = e_new.ravel()
-        if coef is not None:
-            self._coef_start(coef[0], coef[1])
         return True
 
     # ------------------------------------------------------------------ Algorithm 1
@@ -389,12 +419,13 @@ class GSOM:
         """Engine used by ``train(engine="auto")`` for M inputs of length D."""
         return "coef" if D >= 64 or M <= D // 2 else "direct"
 
-    def train(self, inputs: np.ndarray, progress: bool = False, engine: str = "auto") -> TrainLog:
+    def train(self, inputs: np.ndarray, progress: bool = False, engine: str | None = None) -> TrainLog:
         """Algorithm 1 on ``inputs`` (M, D); returns the growth log.
 
-        ``engine``: "direct" (update w in place), "coef" (coefficient space, module
-        docstring) or "auto" ("coef" when D ≥ 64 or M ≤ D/2).  Both give the same map up
-        to rounding (but near-ties can resolve differently).
+        ``engine`` (default: ``config.engine``): "direct" (update w in place), "coef"
+        (coefficient space, module docstring), "span" (:mod:`agents.gsom_span`) or
+        "auto" ("coef" when D ≥ 64 or M ≤ D/2).  All give the same map up to rounding
+        (but near-ties can resolve differently).
         """
         t_start = time.perf_counter()
         X = np.ascontiguousarray(inputs, dtype=np.float64)
@@ -403,10 +434,11 @@ class GSOM:
         if not np.isfinite(X).all():
             raise ValueError("inputs contain non-finite values")
         cfg, (M, D) = self.config, X.shape
+        engine = cfg.engine if engine is None else engine
         if engine == "auto":
             engine = self.auto_engine(M, D)
-        if engine not in ("direct", "coef"):
-            raise ValueError(f"engine must be 'auto', 'direct' or 'coef', got {engine!r}")
+        if engine not in ENGINES[1:]:
+            raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
         with np.errstate(over="ignore"):
             xn2 = np.einsum("ij,ij->i", X, X)
         if not np.isfinite(xn2).all():
@@ -423,6 +455,10 @@ class GSOM:
         self._materialise()
         if engine == "coef" and M <= D // 2:
             start_basis(np.arange(M))  # basis = all inputs; else blocks of upcoming draws
+        if engine == "span":
+            from .gsom_span import SpanEngine
+
+            self._span = SpanEngine(self._W, X, cfg.h_cutoff)
         self._e = np.zeros(self.n_nodes)  # e: zero vector of length N (Algorithm 1 inputs)
         log = {k: [] for k in ("n", "E", "d", "grew", "cap")}
         N0, E_prev, since = self.n_nodes, 0.0, 0
@@ -438,7 +474,11 @@ class GSOM:
             R, T = self._tables(sigma, kappa)
             future = self.rng.integers(0, M, size=M) if order is None else order  # line 2: random picks
             start = 0 if order is None else i
-            for pos, m in enumerate(future[start: start + (M if order is None else 1)].tolist(), start):
+            if self._span is not None:
+                self._span.run(future[start: start + (M if order is None else 1)].tolist(), sigma, kappa, self._e,
+                               self.rng)
+            for pos, m in enumerate([] if self._span is not None else
+                                    future[start: start + (M if order is None else 1)].tolist(), start):
                 if engine == "direct":  # lines 3, 6-12
                     self._present(X[m], xn2[m], R, T)
                 else:

@@ -119,3 +119,17 @@ def test_bench_som_smoke(capsys):
     assert all(r > 0 for r in res["ratio"].values())
     # same data, schedule and start: both maps quantise the inputs about equally well
     assert abs(res["ours_qe"]["direct"] - res["minisom_qe"]) < 0.05
+
+
+def test_bench_kb_smoke(capsys):
+    code, out, err = run(capsys, "bench", "kb", "--sides", 2, 3, "--dim", 24, "--passes", 20, "--repeat", 1,
+                         "--engines", "span", "direct", "--json")
+    assert code == 0, err
+    rows = json.loads(out)["results"]
+    assert [r["nodes"] for r in rows] == [4, 9]
+    for r in rows:
+        assert set(r["ratio"]) == {"span", "direct"} and all(v > 0 for v in r["ratio"].values())
+        qe = r["quantisation_error"]  # the same training up to rounding: the same quality of map
+        assert abs(qe["span"] - qe["coef"]) < 0.02 and abs(qe["direct"] - qe["coef"]) < 0.02
+    code, _, err = run(capsys, "bench", "kb", "--sides", 0)
+    assert code == 2 and len(err.strip().splitlines()) == 1

@@ -110,6 +110,50 @@ def test_coefficient_engine_with_growth_matches_reference():
     np.testing.assert_allclose(g.nodes, W_ref, rtol=0, atol=1e-10)
 
 
+@pytest.mark.parametrize("schedule", ["pass", "sample"])
+@pytest.mark.parametrize("new_error", ["mean", "zero"])
+def test_span_engine_matches_reference_with_growth(schedule, new_error):
+    X = two_blocks(1)
+    n = 60 if schedule == "pass" else 400
+    cfg = short(n, schedule=schedule, new_error=new_error, growth_threshold=0.3 if schedule == "pass" else 0.05)
+    W0 = np.random.default_rng(5).random((4, X.shape[1]))
+    g = GSOM(W0, cfg, rng=7)
+    log = g.train(X, engine="span")
+    W_ref, sizes = reference_train(W0, X, cfg, np.random.default_rng(7))
+    assert log.engine == "span" and log.grew.any()
+    assert log.n_nodes.tolist() == sizes
+    assert g.nodes.shape == W_ref.shape
+    np.testing.assert_allclose(g.nodes, W_ref, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(g.node_norms, np.linalg.norm(W_ref, axis=1), atol=1e-10)
+
+
+def test_span_engine_matches_reference_without_growth_and_breaks_exact_ties_alike():
+    X = np.random.default_rng(3).random((6, 40))
+    cfg = short(30, initial_nodes=9, growth_threshold=math.inf)
+    W0 = np.random.default_rng(5).random((9, 40))
+    W0[4] = W0[3]  # identical nodes: exact ties, broken with the same draws as the reference
+    g = GSOM(W0, cfg, rng=7)
+    g.train(X, engine="span")
+    W_ref, _ = reference_train(W0, X, cfg, np.random.default_rng(7))
+    np.testing.assert_allclose(g.nodes, W_ref, rtol=0, atol=1e-10)
+    errors_ref = GSOM(W0, cfg, rng=7)
+    errors_ref.train(X, engine="direct")
+    np.testing.assert_allclose(g.errors, errors_ref.errors, rtol=0, atol=1e-9)
+
+
+def test_engine_comes_from_the_config_and_is_validated():
+    X = two_blocks(2)
+    cfg = short(20, engine="span")
+    assert GSOM.random(40, cfg, rng=1).train(X).engine == "span"
+    assert GSOM.random(40, cfg, rng=1).train(X, engine="direct").engine == "direct"
+    assert GSOMConfig.from_json(cfg.to_json()).engine == "span"
+    assert GSOMConfig.from_json('{"n_iter": 5}').engine == "auto"  # files written before the field existed
+    with pytest.raises(ValueError, match="engine"):
+        GSOMConfig(engine="fast")
+    with pytest.raises(ValueError, match="engine"):
+        GSOM.random(40, short(5), rng=1).train(X, engine="fast")
+
+
 def test_present_cutoff_leaves_far_nodes_bit_identical():
     rng = np.random.default_rng(0)
     W0 = rng.random((49, 5))

@@ -38,7 +38,7 @@ from evobot_sim.errors import InputError
 TARGET = 0.3
 
 
-BENCH_MODULES = ["evobot_sim.commands.bench_qlambda"]
+BENCH_MODULES = ["evobot_sim.commands.bench_qlambda", "evobot_sim.commands.bench_kb"]
 
 
 def register(subparsers) -> None:

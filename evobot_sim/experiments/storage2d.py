@@ -58,7 +58,9 @@ class ScalingConfig:
     learn_jobs: int = 2
     add_chunk: int = 1
     qlambda: QLambdaConfig = field(default_factory=lambda: QLambdaConfig(cut_traces=True))
-    gsom: GSOMConfig = field(default_factory=GSOMConfig)
+    # the "span" engine (agents.gsom_span): the same maps up to rounding, ~2x faster than the
+    # "coef" engine the other studies use on these 9-16-node trainings (issue 3's 5-minute target)
+    gsom: GSOMConfig = field(default_factory=lambda: GSOMConfig(engine="span"))
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
