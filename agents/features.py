@@ -112,6 +112,7 @@ class FeatureSpec:
     hash_size: int = 0
     _offsets: tuple[int, ...] = field(init=False, repr=False, compare=False)
     _tiles: tuple = field(init=False, repr=False, compare=False)
+    _bins: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "dims", tuple(self.dims))
@@ -139,6 +140,10 @@ class FeatureSpec:
             tiles = self._tile_geometry()
         object.__setattr__(self, "_offsets", tuple(offs))
         object.__setattr__(self, "_tiles", tiles)
+        # per dimension (low, span, bins/span, bins-1, periodic) for state_indices' bins,
+        # the numbers it would otherwise recompute at every call
+        object.__setattr__(self, "_bins", tuple((d.low, d.high - d.low, d.bins / (d.high - d.low), d.bins - 1,
+                                                 d.periodic) for d in self.dims))
 
     def _tile_geometry(self) -> tuple:
         """Per dimension (low, span, bins/span, periodic, bins, tiles per tiling), the offsets
@@ -235,11 +240,11 @@ class FeatureSpec:
                 out.append(flat + self.n_env)
             return out
         ks = []
-        for d, x in zip(self.dims, state):
-            span = d.high - d.low
-            if d.periodic:
-                x = d.low + (x - d.low) % span
-            ks.append(min(max(math.floor((x - d.low) * (d.bins / span)), 0), d.bins - 1))
+        floor = math.floor
+        for (low, span, scale, top, periodic), x in zip(self._bins, state):
+            if periodic:
+                x = low + (x - low) % span
+            ks.append(min(max(floor((x - low) * scale), 0), top))
         if self.kind == "onehot":
             return [k + off for k, off in zip(ks, self._offsets)]
         cell = 0

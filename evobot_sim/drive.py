@@ -171,14 +171,54 @@ def hold(handle: RobotHandle, max_torque: float = MAX_WHEEL_TORQUE) -> None:
     command_tracks(handle, HOLD_MM_S, max_torque)
 
 
-def run_control_step(handle: RobotHandle, timing: ControlTiming, action: int | None) -> None:
+class ControlStepper:
+    """:func:`run_control_step` for one robot and timing, every command looked up once.
+
+    The same PyBullet calls with the same numbers (the wheel targets of
+    :func:`command_tracks`, ``forces`` :data:`MAX_WHEEL_TORQUE`), without the per-call
+    table lookups (issue 4's speed target; ``tests/test_evobot_env.py`` checks the
+    trajectories against :func:`run_control_step` bit for bit).  Anything but ``None`` or
+    a Python ``int`` of the table goes through :func:`run_control_step` (which rejects
+    what is not an action).
+    """
+
+    def __init__(self, handle: RobotHandle, timing: ControlTiming, max_torque: float = MAX_WHEEL_TORQUE):
+        import pybullet as p
+
+        r = handle.model.wheel_radius
+        self.handle, self.timing = handle, timing
+        self._targets: dict[int | None, tuple[float, ...]] = {None: _wheel_targets(HOLD_MM_S, r)}
+        for a in Action:
+            self._targets[int(a)] = _wheel_targets(TRACK_SPEEDS_MM_S[a], r)
+        self._forces = [float(max_torque), float(max_torque)]
+        self._max_torque = max_torque
+        self._joints = [handle.left_wheel, handle.right_wheel]
+        self._n = timing.steps_per_control
+        self._p = p
+
+    def __call__(self, action: int | None) -> None:
+        """Command ``action`` (``None``: hold) and step the physics for one control step."""
+        targets = self._targets.get(action) if action is None or type(action) is int else None
+        if targets is None:
+            run_control_step(self.handle, self.timing, action, self._max_torque)
+            return
+        p, h = self._p, self.handle
+        p.setJointMotorControlArray(h.body_id, self._joints, p.VELOCITY_CONTROL, targetVelocities=targets,
+                                    forces=self._forces, physicsClientId=h.client_id)
+        step, cid = p.stepSimulation, h.client_id
+        for _ in range(self._n):
+            step(physicsClientId=cid)
+
+
+def run_control_step(handle: RobotHandle, timing: ControlTiming, action: int | None,
+                     max_torque: float = MAX_WHEEL_TORQUE) -> None:
     """Command ``action`` (``None``: :func:`hold`) and step the physics for one control step."""
     import pybullet as p
 
     if action is None:
-        hold(handle)
+        hold(handle, max_torque)
     else:
-        apply_action(handle, action)
+        apply_action(handle, action, max_torque)
     step, cid = p.stepSimulation, handle.client_id
     for _ in range(timing.steps_per_control):
         step(physicsClientId=cid)

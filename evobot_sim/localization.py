@@ -40,12 +40,21 @@ The filter assumes the same numbers it is fed (a matched filter).
 
 Cost (issue 4's speed target): one control step is one filterpy ``predict`` and one
 filterpy ``update``; around them everything is scalar arithmetic on Python floats
-(``F`` is updated in place, ``x`` moved in place, angles wrapped with
-``math.remainder``), in the same order of operations as the matrix form, so the numbers
-are bit for bit those of the plain form (``tests/test_localization.py`` checks it
-against a reference that builds every matrix afresh).  The products of matrices
-(``V M V^T`` here, ``F P F^T`` and the update in filterpy) stay numpy products: BLAS
-rounds them differently from a scalar sum.
+(``F``, ``V``, ``M``, ``u`` and ``z`` are preallocated and written in place -- filterpy
+keeps no reference to ``u`` or ``z``, it deep-copies ``z`` into ``self.z`` -- ``x`` moved
+in place, the heading wrapped with ``math.remainder`` inside :meth:`PoseEKF.predict_x`,
+before filterpy copies ``x`` into ``x_prior``), in the same order of operations as the
+matrix form, so the numbers are bit for bit those of the plain form
+(``tests/test_localization.py`` checks it against a reference that builds every matrix
+afresh).  The step's noise comes from one ``standard_normal`` call, scaled as
+``rng.normal(0, sigma)`` scales it (``0 + sigma z``; checked against separate calls
+there).  The products of matrices (``V M V^T`` here, ``F P F^T`` and the update in
+filterpy) stay numpy products: BLAS rounds them differently from a scalar sum
+(``np.dot`` here, as filterpy: the BLAS calls of ``@``, checked equal there).
+Measured (one core, Python 3.11): :meth:`PoseEstimator.step` ~31 us in isolation (~39
+before this form), of which filterpy's own ``predict`` and ``update`` code (scipy's
+``inv`` included) is ~25 us; in the env, right after 80 physics steps have evicted the
+caches, ~65 us.
 """
 
 from __future__ import annotations
@@ -87,8 +96,12 @@ def _h_heading(x):
     return x[2:3]
 
 
+_ROWS_HEADING_POSITION = np.array([2, 0, 1], dtype=np.intp)
+_ROWS_HEADING_POSITION.setflags(write=False)
+
+
 def _h_heading_position(x):
-    return x[[2, 0, 1]]  # fancy indexing: already a copy
+    return x[_ROWS_HEADING_POSITION]  # fancy indexing: already a copy
 
 
 def _h_position(x):
@@ -172,38 +185,50 @@ class PoseEKF(ExtendedKalmanFilter):
         self._floor_var = n.odom_floor_m ** 2
         self.dt = 1.0
         self.M = np.zeros((2, 2))  # covariance of u, set by predict_odometry
+        self._M = np.zeros((2, 2))  # predict_odometry's M, rewritten in place every call
         self.F = np.eye(3)  # its last column is rewritten in place by predict_x
+        # buffers our code fills in place (filterpy keeps no reference to any of them:
+        # predict only hands u to predict_x, update deep-copies z into self.z)
+        self._u = np.zeros((2, 1))  # u of predict_odometry; its floats also in _vw
+        self._vw = (0.0, 0.0)
+        self._V = np.zeros((3, 2))  # V = df/du; only this object's Q = V M V^T leaves
+        self._z1 = np.zeros((1, 1))
+        self._z3 = np.zeros((3, 1))
 
     def predict_x(self, u=0):
         """Unicycle state propagation; sets ``F`` and ``Q`` for filterpy's ``predict``.
 
         ``F = df/dx = [[1, 0, -v dt s], [0, 1, v dt c], [0, 0, 1]]`` (written into the
         last column of ``self.F`` in place), ``V = df/du``, ``Q = V M V^T``;
-        ``c, s = cos, sin(theta + omega dt / 2)``.
+        ``c, s = cos, sin(theta + omega dt / 2)``; the new heading is wrapped to [-pi, pi].
+        ``u`` is a ``(2, 1)`` column (flat: ``ValueError``); :meth:`predict_odometry`
+        passes its own buffer ``self._u``, whose two numbers it also keeps as floats.
         """
-        u = np.asarray(u, dtype=float)
-        if u.shape != (2, 1):
-            raise ValueError(f"u must be a (2, 1) column [[v], [omega]], got shape {u.shape}")
-        (v,), (w,) = u.tolist()
-        dt, x, F = self.dt, self.x, self.F
-        phi = float(x[2, 0]) + w * dt / 2.0
+        if u is self._u:  # from predict_odometry: the same numbers, already floats
+            v, w = self._vw
+        else:
+            u = np.asarray(u, dtype=float)
+            if u.shape != (2, 1):
+                raise ValueError(f"u must be a (2, 1) column [[v], [omega]], got shape {u.shape}")
+            (v,), (w,) = u.tolist()
+        dt, x, F, V = self.dt, self.x, self.F, self._V
+        (x0,), (x1,), (th,) = x.tolist()
+        phi = th + w * dt / 2.0
         c, s = math.cos(phi), math.sin(phi)
         vdt = v * dt
         F[0, 2] = -vdt * s
         F[1, 2] = vdt * c
-        V = np.array([[dt * c, -vdt * dt / 2.0 * s],
-                      [dt * s, vdt * dt / 2.0 * c],
-                      [0.0, dt]])
-        self.Q = V @ self.M @ V.T
-        x[0, 0] += vdt * c  # x = f(x, u), in place (x_prior and x_post are copies)
-        x[1, 0] += vdt * s
-        x[2, 0] += w * dt
-
-    def predict(self, u=0):
-        super().predict(u)
-        x = self.x
-        x[2, 0] = math.remainder(x[2, 0], _TWO_PI)
-        self.x_prior = x.copy()
+        V[0, 0] = dt * c
+        V[0, 1] = -vdt * dt / 2.0 * s
+        V[1, 0] = dt * s
+        V[1, 1] = vdt * dt / 2.0 * c
+        V[2, 1] = dt
+        self.Q = np.dot(np.dot(V, self.M), V.T)  # V @ M @ V.T: the same dgemm calls, less overhead
+        # x = f(x, u) in place (x_prior and x_post are copies), the heading wrapped here,
+        # before filterpy's predict copies x into x_prior
+        x[0, 0] = x0 + vdt * c
+        x[1, 0] = x1 + vdt * s
+        x[2, 0] = math.remainder(th + w * dt, _TWO_PI)
 
     def predict_odometry(self, d_left: float, d_right: float, dt: float) -> None:
         """Predict from the wheels' measured travel (m) over ``dt`` seconds.
@@ -218,9 +243,16 @@ class PoseEKF(ExtendedKalmanFilter):
         c = (var_r - var_l) / (2.0 * b)
         dt2 = dt * dt  # M / dt^2, element by element (as numpy's array / scalar)
         c2 = c / dt2
-        self.M = np.array([[(var_l + var_r) / 4.0 / dt2, c2], [c2, (var_l + var_r) / (b * b) / dt2]])
+        self.M = M = self._M  # in place (an M assigned from outside is never written to)
+        M[0, 0] = (var_l + var_r) / 4.0 / dt2
+        M[0, 1] = M[1, 0] = c2
+        M[1, 1] = (var_l + var_r) / (b * b) / dt2
         self.dt = dt
-        self.predict(u=np.array([[(dl + dr) / (2.0 * dt)], [(dr - dl) / (b * dt)]]))
+        u, v, w = self._u, (dl + dr) / (2.0 * dt), (dr - dl) / (b * dt)
+        u[0, 0] = v
+        u[1, 0] = w
+        self._vw = (v, w)
+        self.predict(u)
 
     def _update_wrapped(self, z, HJacobian, h, R):
         self.update(z, HJacobian, h, R=R, residual=_residual_first_angle)
@@ -230,7 +262,12 @@ class PoseEKF(ExtendedKalmanFilter):
 
     def update_heading(self, yaw: float) -> None:
         """Correct with a yaw measurement (rad); ``R`` = ``sigma_yaw^2``."""
-        self._update_wrapped(np.array([[float(yaw)]]), _H_of_heading, _h_heading, self.R)
+        z = self._z1  # filled in place: filterpy's update keeps a deep copy
+        z[0, 0] = float(yaw)
+        self.update(z, _H_of_heading, _h_heading, residual=_residual_first_angle)  # R: self.R
+        x = self.x
+        x[2, 0] = math.remainder(x[2, 0], _TWO_PI)
+        self.x_post = x.copy()
 
     def update_position(self, xy) -> None:
         """Correct with a position fix ``(x, y)`` (m) alone; ``R = sigma_fix^2 I``."""
@@ -246,7 +283,10 @@ class PoseEKF(ExtendedKalmanFilter):
         Equivalent to two sequential updates (the noises are independent), at the cost
         of one.
         """
-        z = np.array([[float(yaw)], [float(xy[0])], [float(xy[1])]])
+        z = self._z3
+        z[0, 0] = float(yaw)
+        z[1, 0] = float(xy[0])
+        z[2, 0] = float(xy[1])
         self._update_wrapped(z, _H_of_heading_position, _h_heading_position, self._R_fix)
 
     @property
@@ -310,16 +350,24 @@ class PoseEstimator:
         """
         n, rng, ekf = self.noise, self.rng, self.ekf
         true_pose = np.asarray(true_pose, dtype=float)
-        dl = float(d_left_true + rng.normal(0.0, n.odom_frac * abs(d_left_true)))
-        dr = float(d_right_true + rng.normal(0.0, n.odom_frac * abs(d_right_true)))
+        self.steps = steps = self.steps + 1
+        fix = self.fix_every and steps % self.fix_every == 0
+        # the step's draws in one call, in the order of separate rng.normal(0, s) calls:
+        # numpy's normal is loc + scale * (the next standard normal), here loc = 0
+        # (tests/test_localization.py checks the numbers against the separate calls)
+        z = rng.standard_normal(5 if fix else 3).tolist()
+        dl = float(d_left_true + (0.0 + n.odom_frac * abs(d_left_true) * z[0]))
+        dr = float(d_right_true + (0.0 + n.odom_frac * abs(d_right_true) * z[1]))
         self.last_odometry = (dl, dr)
         ekf.predict_odometry(dl, dr, self.control_dt)
-        self.steps += 1
-        yaw = math.remainder(float(true_pose[2] + self.yaw_bias + rng.normal(0.0, n.yaw_sigma_rad)), _TWO_PI)
-        self.last_fix = None
-        if self.fix_every and self.steps % self.fix_every == 0:
-            self.last_fix = true_pose[:2] + rng.normal(0.0, n.fix_sigma_m, size=2)
+        bias = self.drift_sign * n.yaw_drift_rad_per_s * steps * self.control_dt  # self.yaw_bias
+        yaw = math.remainder(float(true_pose[2]) + bias + (0.0 + n.yaw_sigma_rad * z[2]), _TWO_PI)
+        if fix:
+            sf = n.fix_sigma_m
+            self.last_fix = np.array([float(true_pose[0]) + (0.0 + sf * z[3]),
+                                      float(true_pose[1]) + (0.0 + sf * z[4])])
             ekf.update_heading_position(yaw, self.last_fix)
         else:
+            self.last_fix = None
             ekf.update_heading(yaw)
         return ekf.x[:, 0].copy()

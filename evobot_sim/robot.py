@@ -313,6 +313,24 @@ class RobotHandle:
         lpos, m = self._link_frame()
         return np.array([lpos[0], lpos[1], np.arctan2(m[3], m[0])])
 
+    def pose2d_and_frame(self) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+        """:meth:`pose2d` and :meth:`base_frame` from one query of the base pose.
+
+        The same numbers as the two calls made separately (one
+        ``getBasePositionAndOrientation`` instead of two; issue 4's speed target).
+        """
+        lpos, m = self._link_frame()
+        return (np.array([lpos[0], lpos[1], np.arctan2(m[3], m[0])]),
+                (np.array(lpos, dtype=float), np.array(m, dtype=float).reshape(3, 3)))
+
+    def wheel_angle_pair(self) -> tuple[float, float]:
+        """:meth:`wheel_angles` as two Python floats (the same numbers, no array)."""
+        import pybullet as p
+
+        left, right = p.getJointStates(self.body_id, [self.left_wheel, self.right_wheel],
+                                       physicsClientId=self.client_id)
+        return left[0], right[0]
+
     def wheel_angles(self) -> np.ndarray:
         """Joint angles ``[left, right]`` of the wheels (rad), as an encoder sees them."""
         import pybullet as p

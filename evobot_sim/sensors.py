@@ -41,6 +41,7 @@ each distance.  ``IRModel(sigma_x=...)`` overrides the fitted value.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -76,6 +77,12 @@ class IRModel:
     @property
     def max_range_m(self) -> float:
         return round(self.k_m * 1000 / self.x_nothing) / 1000
+
+    @functools.cached_property
+    def _list_constants(self) -> tuple[float, float, float, int, float, float]:
+        """``(k, min range, x_nothing, ADC full scale, k in mm, max range)`` for :meth:`_measure_lists`."""
+        return (self.k_m, self.min_range_m, self.x_nothing, 2 ** self.adc_bits - 1, self.k_m * 1000,
+                self.max_range_m)
 
     def sigma_d(self, d) -> np.ndarray:
         """Distance-domain noise (m) at true distance ``d``: ``d^2 / k * sigma_x``."""
@@ -114,28 +121,35 @@ class IRModel:
         return ranges, detected
 
     def _measure_few(self, d: np.ndarray, noise: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`_measure_array` on Python floats (numpy's per-call cost dominates at 3 values).
+        """:meth:`_measure_array` on Python floats (numpy's per-call cost dominates at 3 values)."""
+        ranges, detected = self._measure_lists(d.ravel().tolist(), noise.ravel().tolist())
+        return (np.array(ranges, dtype=float).reshape(d.shape),
+                np.array(detected, dtype=bool).reshape(d.shape))
+
+    def _measure_lists(self, d: list[float], noise: list[float]) -> tuple[list[float], list[bool]]:
+        """The range model on lists of Python floats: ``(ranges, detected)`` as lists.
 
         ``round`` rounds half to even, as ``np.rint``; ``a if not a < b else b`` is
         ``np.maximum(a, b)`` for non-NaN ``b`` (a NaN ``a`` propagates, as in numpy).
         """
-        k, lo, xn = self.k_m, self.min_range_m, self.x_nothing
-        full = 2 ** self.adc_bits - 1
-        k_mm, far = k * 1000, self.max_range_m
+        k, lo, xn, full, k_mm, far = self._list_constants
         ranges, detected = [], []
-        for di, ni in zip(d.ravel().tolist(), noise.ravel().tolist()):
+        for di, ni in zip(d, noise):
             x = k / (di if not di < lo else lo) + ni  # inf (no hit) -> 0: dark
             q = x * full
-            x = (0 if q < 0 else min(round(q), full)) / full if q == q else q  # NaN stays NaN
-            seen = x > xn
-            detected.append(seen)
-            if seen:
+            if q == q:  # the ADC: clip(rint(q), 0, full) / full; a NaN stays NaN
+                n = 0 if q < 0 else round(q)
+                x = (n if n < full else full) / full
+            else:
+                x = q
+            if x > xn:
+                detected.append(True)
                 r = round(k_mm / x) / 1000
                 ranges.append(r if not r < lo else lo)
             else:
+                detected.append(False)
                 ranges.append(far)
-        return (np.array(ranges, dtype=float).reshape(d.shape),
-                np.array(detected, dtype=bool).reshape(d.shape))
+        return ranges, detected
 
 
 def to_firmware_mm(ranges, detected) -> np.ndarray:
@@ -169,6 +183,13 @@ def cast_rays(client_id: int, starts: np.ndarray, dirs: np.ndarray, length: floa
     self_hits : int
         Number of rays whose closest hit was ``ignore_body``.
     """
+    dist, self_hits = _cast_rays_list(client_id, starts, dirs, length, ignore_body, max_hits)
+    return np.array(dist, dtype=float), self_hits
+
+
+def _cast_rays_list(client_id: int, starts: np.ndarray, dirs: np.ndarray, length: float,
+                    ignore_body: int | None = None, max_hits: int = 32) -> tuple[list[float], int]:
+    """:func:`cast_rays` with the distances as a list of Python floats (the same numbers)."""
     import pybullet as p
 
     frm = np.asarray(starts, float)
@@ -193,7 +214,7 @@ def cast_rays(client_id: int, starts: np.ndarray, dirs: np.ndarray, length: floa
             for i, hit in zip(redo, nth):
                 if hit[0] >= 0 and hit[0] != ignore_body:
                     dist[i] = min(dist[i], hit[2] * length)
-    return np.array(dist, dtype=float), len(redo)
+    return dist, len(redo)
 
 
 class IRSensors:
@@ -248,3 +269,30 @@ class IRSensors:
         true_d = self.true_distances(frame)
         ranges, detected = self.model.measure(true_d, rng)
         return IRReading(ranges, detected, true_d)
+
+    def read_lists(self, rng: np.random.Generator,
+                   frame: tuple[np.ndarray, np.ndarray] | None = None,
+                   true_d: list[float] | None = None) -> tuple[list[float], list[bool]]:
+        """:meth:`read`'s ``ranges`` and ``detected`` as lists of Python floats and bools.
+
+        The same rays, the same draws from ``rng`` and the same numbers bit for bit
+        (``tests/test_sensors.py`` checks it), without the arrays: the env's per-step
+        read (issue 4's speed target), where numpy's per-call cost dominates at 3 values.
+        ``true_d``: the :meth:`true_distance_list` of this state if the caller cast the
+        rays already (then ``frame`` is not used).
+        """
+        if true_d is None:
+            true_d = self.true_distance_list(frame)
+        m = self.model
+        noise = rng.normal(0.0, m.sigma_x, size=(len(true_d),)).tolist()
+        return m._measure_lists(true_d, noise)
+
+    def true_distance_list(self, frame: tuple[np.ndarray, np.ndarray] | None = None) -> list[float]:
+        """:meth:`true_distances` as a list of Python floats (the same numbers)."""
+        starts, dirs = self.rays_world(frame)
+        starts = starts + dirs * self.start_offset
+        off = self.start_offset
+        dist, self_hits = _cast_rays_list(self.handle.client_id, starts, dirs,
+                                          self.model.ray_length_m - off, ignore_body=self.handle.body_id)
+        self.self_hits += self_hits
+        return [d + off for d in dist]

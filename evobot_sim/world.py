@@ -44,7 +44,7 @@ import numpy as np
 from arena import geometry
 from arena.layout import Box, Circle, Layout, load_layout
 
-from .drive import ControlTiming, hold, run_control_step
+from .drive import ControlStepper, ControlTiming, hold, run_control_step
 from .errors import InputError
 from .gating import CLOSE_RANGE_M
 from .robot import RobotHandle, RobotModel
@@ -124,6 +124,7 @@ class World:
             self._base_z = float(pos0[2])
             self._link_to_inertial = p.invertTransform(*self.robot.inertial_to_link)
             self.state_id = p.saveState(physicsClientId=cid)
+            self._stepper = ControlStepper(self.robot, self.timing)
         except BaseException:
             self.close()
             raise
@@ -188,8 +189,12 @@ class World:
                          physicsClientId=cid)
 
     def step(self, action: int | None) -> None:
-        """One control step: command ``action`` (``None``: hold still) and step the physics."""
-        run_control_step(self.robot, self.timing, action)
+        """One control step: command ``action`` (``None``: hold still) and step the physics.
+
+        :func:`evobot_sim.drive.run_control_step` through its precomputed
+        :class:`~evobot_sim.drive.ControlStepper` (the same calls and numbers).
+        """
+        self._stepper(action)
 
     def footprint_clear(self, xy, clearance: float = 0.0) -> bool:
         """Whether the robot's footprint disc at ``xy`` keeps ``clearance`` from every wall and box."""

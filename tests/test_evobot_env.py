@@ -289,3 +289,150 @@ def test_bench_env_compares_representations(capsys):
     for v in reps.values():
         assert v["steps_per_s"] > 0 and v["env_steps_per_s"] >= v["steps_per_s"] and v["features_us_per_call"] > 0
     assert out["physics"] == "fast" and isinstance(out["meets_tiles_target"], bool)
+
+
+# ------------------------------------------------------------------ the optimised step
+# EvoBotEnv.step works on Python floats and lists where numpy's per-call cost dominates
+# (issue 4's speed target: env >= 0.95x the raw physics loop).  The reference below is the
+# plain form (arrays throughout: wheel_angles, pose2d, ir.read, einsum, encode); same
+# seed, same actions: everything the env returns must agree bit for bit.
+
+class _PlainEvoBotEnv(EvoBotEnv):
+    """The env's sensing, rewards, observation and info written plainly (before the speed work)."""
+
+    def _plain_sense(self, pose):
+        from arena.geometry import in_circles
+        from evobot_sim.gating import safe_mask
+
+        r = self.world.ir.read(self.np_random)
+        self._p_ranges, self._p_detected = r.ranges, r.detected
+        self._p_close = bool((r.ranges <= CLOSE_RANGE_M).any())
+        self._p_mask = safe_mask(np.where(r.ranges <= CLOSE_RANGE_M, 0.0, 1.0))
+        self._p_pose = pose
+        self._p_at = self._est.ekf.pose if self.goal_source == "estimate" else pose
+        L = self.layout
+        self._p_bits = in_circles(self._p_at[None, :2], L.stimulus_centers, L.stimulus_radii)[0].astype(float)
+
+    def _plain_out(self, rewards, reached, held):
+        est = self._est.ekf
+        o = np.minimum(np.maximum(np.asarray(est.pose, dtype=np.float32), self.observation_space.low),
+                       self.observation_space.high)
+        k = 1 if self._own else 0
+        return o, {"pose": self._p_pose.copy(), "estimate": est.pose, "covariance": est.cov,
+                   "ir_ranges": self._p_ranges.copy(), "ir_detected": self._p_detected.copy(),
+                   "close": self._p_close, "safe_mask": self._p_mask.copy(), "held": bool(held),
+                   "env_bits": self._p_bits.copy(),
+                   "features": self.feature_spec.encode(est.pose, self._p_bits),
+                   "task_rewards": rewards[k:].copy(), "task_reached": reached[k:].copy(),
+                   "time_s": self._steps * self.timing.control_dt}
+
+    def plain_reset(self, seed, options=None):
+        from evobot_sim.localization import PoseEstimator
+
+        gym.Env.reset(self, seed=seed)
+        w = self.world
+        if options is None:
+            avoid = (self.layout.goal(self.task_name),) if self._own else ()
+            pose = w.random_free_pose(self.np_random, avoid=avoid)
+        else:
+            pose = np.asarray(options["start"], dtype=float)
+        w.place_robot(pose)
+        if self.localization_profile is None:
+            self._est = PoseEstimator(w.model.track_width, self.timing.control_dt, self.np_random, self.noise,
+                                      x0=pose)
+        else:
+            from evobot_sim.localization_profiles import make_estimator
+
+            self._est = make_estimator(self.localization_profile, w.model.track_width, self.timing.control_dt,
+                                       self.np_random, x0=pose)
+        self._p_wheels = w.robot.wheel_angles()
+        self._steps = 0
+        self._plain_sense(w.robot.pose2d())
+        n = len(self._goal_r)
+        return self._plain_out(np.zeros(n), np.zeros(n, dtype=bool), False)
+
+    def plain_step(self, a):
+        from evobot_sim.drive import run_control_step
+        from evobot_sim.gating import CLOSE_PENALTY
+
+        held = not self._p_mask[a]
+        w = self.world
+        run_control_step(w.robot, w.timing, None if held else a)  # not World.step's ControlStepper
+        wheels = w.robot.wheel_angles()
+        d = (wheels - self._p_wheels) * w.model.wheel_radius
+        self._p_wheels = wheels
+        self._steps += 1
+        pose = w.robot.pose2d()
+        self._est.step(d[0], d[1], pose)
+        self._plain_sense(pose)
+        delta = self._p_at[:2] - self._goal_xy
+        reached = np.einsum("ij,ij->i", delta, delta) <= self._goal_r * self._goal_r
+        penalty = CLOSE_PENALTY if (self._p_close or held) else -10.0
+        rewards = np.where(reached, 100.0, penalty)
+        reward = float(rewards[0]) if self._own else float(penalty)
+        terminated = bool(self._own and self.terminate_on_goal and reached[0])
+        truncated = not terminated and self._steps >= self.max_episode_steps
+        o, info = self._plain_out(rewards, reached, held)
+        return o, reward, terminated, truncated, info
+
+
+def _assert_same(a, b, where):
+    if isinstance(a, tuple):
+        assert isinstance(b, tuple) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_same(x, y, f"{where} [{i}]")
+    elif isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for k in a:
+            _assert_same(a[k], b[k], f"{where} {k}")
+    elif isinstance(a, np.ndarray):
+        assert isinstance(b, np.ndarray) and a.dtype == b.dtype and a.shape == b.shape, where
+        assert a.tobytes() == b.tobytes(), where  # bit for bit (signed zeros and NaNs too)
+    else:
+        assert type(a) is type(b) and a == b, (where, a, b)
+
+
+@pytest.mark.parametrize("kw", [dict(), dict(goal_source="true", representation="tiles", task=None),
+                                dict(representation="tabular", terminate_on_goal=False),
+                                dict(localization_profile="evobot", terminate_on_goal=False)],
+                         ids=["estimate-bins", "true-tiles-no-task", "tabular", "evobot-profile"])
+def test_step_equals_the_plain_form_bit_for_bit(kw):
+    s1 = (0.45, 0.45)
+    with EvoBotEnv(physics="fast", **kw) as fast, _PlainEvoBotEnv(physics="fast", **kw) as plain:
+        seen = {"goal": 0, "close": 0, "held": 0}
+        for seed, options in ((3, None), (0, {"start": (s1[0] - 0.04, s1[1], 0.0)})):
+            acts = np.random.default_rng(seed).integers(0, 5, 120).tolist()
+            _assert_same(fast.reset(seed=seed, options=options), plain.plain_reset(seed, options), "reset")
+            for t, a in enumerate(acts):
+                out = fast.step(a)
+                _assert_same(out, plain.plain_step(a), f"seed {seed} step {t}")
+                info = out[4]
+                seen["goal"] += bool(info["task_reached"].any())
+                seen["close"] += info["close"]
+                seen["held"] += info["held"]
+                if out[2] or out[3]:
+                    break
+            assert fast.np_random.random() == plain.np_random.random()  # the same draws
+        with pytest.raises(ValueError):
+            fast.world.step(7)  # World.step's precomputed commands still reject a non-action
+    assert all(seen.values()), seen  # every reward branch was met
+
+
+def test_scalar_goal_test_equals_the_vectorised_form():
+    # squared distances in Python floats == numpy's einsum, bit for bit; and the disc test
+    rng = np.random.default_rng(2)
+    d = rng.uniform(-2, 2, (20000, 2)) * 10.0 ** rng.integers(-8, 1, (20000, 1))
+    ref = np.einsum("ij,ij->i", d, d)
+    mine = np.array([dx * dx + dy * dy for dx, dy in d.tolist()])
+    assert mine.tobytes() == ref.tobytes()
+    with EvoBotEnv(physics="fast") as e:
+        e.reset(seed=0)
+        for gx, gy, r in [(*e._goal_xy[i], e._goal_r[i]) for i in range(len(e._goal_r))]:
+            ang = rng.uniform(-math.pi, math.pi, 300)
+            scale = 1.0 + rng.choice([-1, 0, 1], 300) * rng.uniform(0, 4e-16, 300)
+            pts = np.c_[gx + r * scale * np.cos(ang), gy + r * scale * np.sin(ang)]
+            for p in pts:
+                e._at_xy = (float(p[0]), float(p[1]))
+                delta = p - e._goal_xy
+                np.testing.assert_array_equal(e._goal_test(),
+                                              np.einsum("ij,ij->i", delta, delta) <= e._goal_r * e._goal_r)

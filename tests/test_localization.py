@@ -348,3 +348,47 @@ def test_evobot_profile_equals_plain_filterpy_bit_for_bit():
     R = seen["speeds"][1]
     np.testing.assert_array_equal(np.diag(R)[2:], (n.odom_frac * np.abs([dr, dl]) / est.control_dt) ** 2 + floor ** 2)
     assert p.flow_scale > 0
+
+
+def test_batched_noise_draws_equal_separate_normal_calls_bit_for_bit():
+    # PoseEstimator.step draws the step's noise in one standard_normal call (issue 4's
+    # speed target); the reference draws it as rng.normal(0, sigma) one at a time
+    for noise in (NOISE, LocalizationNoise.fitted(), LocalizationNoise(fix_hz=0)):
+        travel, poses = _synthetic(n=300, seed=5)
+        travel[::7] = 0.0  # held steps: sigma 0 (signed zeros below)
+        travel[3::7] = -0.0
+        travel[5::11] *= 1e-300
+        est = PoseEstimator(0.098, 1 / 3, np.random.default_rng(9), noise, (0.2, 0.3, 1.0))
+        ref_rng = np.random.default_rng(9)
+        sign = float(ref_rng.choice((-1.0, 1.0))) if noise.yaw_drift_rad_per_s > 0 else 0.0
+        seen = []
+        est.ekf.update_heading = lambda yaw: seen.append((yaw, None))
+        est.ekf.update_heading_position = lambda yaw, xy: seen.append((yaw, xy))
+        fixes = 0
+        for k, ((dl, dr), true) in enumerate(zip(travel, poses), start=1):
+            est.step(dl, dr, true)
+            rdl = float(dl + ref_rng.normal(0.0, noise.odom_frac * abs(dl)))
+            rdr = float(dr + ref_rng.normal(0.0, noise.odom_frac * abs(dr)))
+            bias = sign * noise.yaw_drift_rad_per_s * k * (1 / 3)
+            ryaw = math.remainder(float(true[2] + bias + ref_rng.normal(0.0, noise.yaw_sigma_rad)),
+                                  2 * math.pi)
+            yaw, xy = seen[-1]
+            assert np.array([rdl, rdr, ryaw]).tobytes() == np.array([*est.last_odometry, yaw]).tobytes()
+            if est.fix_every and k % est.fix_every == 0:
+                rfix = true[:2] + ref_rng.normal(0.0, noise.fix_sigma_m, size=2)
+                assert xy is est.last_fix and xy.tobytes() == rfix.tobytes() and xy.dtype == rfix.dtype
+                fixes += 1
+            else:
+                assert xy is None and est.last_fix is None
+        assert est.rng.random() == ref_rng.random()  # the same number of draws
+        assert fixes == (100 if noise.fix_hz else 0)
+
+
+def test_q_by_dot_equals_the_matmul_form_bit_for_bit():
+    # predict_x forms Q = V M V^T with np.dot (less call overhead than @, issue 4)
+    rng = np.random.default_rng(1)
+    for _ in range(20000):
+        V = rng.standard_normal((3, 2)) * 10.0 ** rng.integers(-6, 3)
+        A = rng.standard_normal((2, 2))
+        M = A @ A.T * 10.0 ** rng.integers(-8, 0)
+        assert np.dot(np.dot(V, M), V.T).tobytes() == (V @ M @ V.T).tobytes()

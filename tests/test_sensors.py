@@ -179,3 +179,43 @@ def test_a_given_base_frame_reads_the_same_as_a_queried_one(world):
     assert r1.true_distances[1] == pytest.approx(0.39, abs=1e-4)
     assert r1.true_distances.dtype == float and np.isinf(r1.true_distances[[0, 2]]).all()
     p.removeBody(wall, physicsClientId=h.client_id)
+
+
+def test_read_lists_equals_read_bit_for_bit(world):
+    # the env's per-step read (issue 4's speed target): lists, the same numbers and draws
+    h, ir = world
+    starts, dirs = ir.rays_world()
+    wall = _wall(h.client_id, starts[1] + dirs[1] * 0.3, h.pose2d()[2])
+    wall2 = _wall(h.client_id, starts[0] + dirs[0] * 0.6, h.pose2d()[2] + 72 * math.pi / 180)
+    for seed in range(200):
+        rng_a, rng_b = np.random.default_rng(seed), np.random.default_rng(seed)
+        frame = h.base_frame() if seed % 2 else None
+        ref = ir.read(rng_a)
+        ranges, detected = ir.read_lists(rng_b, frame)
+        assert type(ranges) is list and all(type(r) is float for r in ranges)
+        assert type(detected) is list and all(type(d) is bool for d in detected)
+        np.testing.assert_array_equal(np.array(ranges), ref.ranges)
+        np.testing.assert_array_equal(np.array(detected, dtype=bool), ref.detected)
+        assert rng_a.random() == rng_b.random()  # the same number of draws
+    assert ref.detected[[0, 1]].all() and not ref.detected[2]  # near, far-ish and nothing
+    for w in (wall, wall2):
+        p.removeBody(w, physicsClientId=h.client_id)
+
+
+def test_one_query_pose_and_frame_equal_the_separate_calls(make_robot):
+    from evobot_sim.drive import apply_action
+
+    h = make_robot((0.3, 0.2, 2.9))
+    apply_action(h, 1)  # curving: the base tilts a little, the wheels turn
+    for _ in range(3):
+        for _ in range(20):
+            p.stepSimulation(physicsClientId=h.client_id)
+        pose, frame = h.pose2d_and_frame()
+        np.testing.assert_array_equal(pose, h.pose2d())
+        assert pose.dtype == float and pose.shape == (3,)
+        for a, b in zip(frame, h.base_frame()):
+            np.testing.assert_array_equal(a, b)
+            assert a.dtype == b.dtype and a.shape == b.shape
+        pair = h.wheel_angle_pair()
+        assert all(type(v) is float for v in pair)
+        np.testing.assert_array_equal(np.array(pair), h.wheel_angles())

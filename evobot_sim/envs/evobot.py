@@ -42,6 +42,13 @@ Representation (``representation=``; the same agent code learns on any of them)
     ``"tiles"``: conjunctive tile coding, 8 offset tilings of 10 x 10 x 8 tiles over
     (x, y, heading), 3 bits first = 7,747 (:meth:`~agents.features.FeatureSpec.robot_tiles`);
     ``"tabular"``: one cell of 18 x 18 x 8 = 2,592 (:meth:`~agents.features.FeatureSpec.robot_tabular`).
+Cost (issue 4's speed target: the step within 0.95x of the raw physics loop)
+    the per-step work runs on Python floats and lists where numpy's per-call cost would
+    dominate (3 IR readings, a few goals and stimuli): one base-pose query serves the
+    EKF and the rays, wheel angles as floats, the goal test in scalars, the features
+    through the spec's scalar ``state_indices``; the arrays of ``info`` are built once,
+    at the end.  The numbers are bit for bit those of the plain array form
+    (``tests/test_evobot_env.py`` steps a plainly written reference env alongside).
 Reset
     ``reset(seed=...)`` seeds ``self.np_random``, the single source of every random
     number (start pose, IR, odometry, heading and position-fix noise), so a seed gives
@@ -155,6 +162,8 @@ class EvoBotEnv(gym.Env):
         rows = ([task] if task is not None else []) + list(tasks)
         self._goal_xy = np.array([L.goal(n).center for n in rows], dtype=float).reshape(-1, 2)
         self._goal_r = np.array([L.goal(n).radius for n in rows], dtype=float)
+        # the same numbers as Python floats for the per-step goal test (_goal_test)
+        self._goals = [(gx, gy, r * r) for (gx, gy), r in zip(self._goal_xy.tolist(), self._goal_r.tolist())]
         self._own = task is not None
         self.observation_space = spaces.Box(
             low=np.array([0.0, 0.0, -math.pi], dtype=np.float32),
@@ -169,61 +178,93 @@ class EvoBotEnv(gym.Env):
             self._mask_of[combo] = m
         self._stimuli = [(s.center[0], s.center[1], s.radius) for s in L.stimuli]
         self.world = World(L, self.timing, physics)
+        self._wheel_radius = self.world.model.wheel_radius
+        self._control_dt = self.timing.control_dt
         self._view = None
         self._est: PoseEstimator | None = None
         self._steps = 0
 
     # ------------------------------------------------------------------ internals
-    def _read(self, pose: np.ndarray) -> None:
-        """Sense at the current state (true ``pose``): IR reading, safe mask, bits."""
-        w = self.world
-        self._pose = pose
-        r = w.ir.read(self.np_random)
-        self._ranges, self._detected = r.ranges, r.detected
-        combo = tuple((self._ranges <= CLOSE_RANGE_M).tolist())
-        self._mask = self._mask_of[combo]  # read-only; copied into info
-        self._close = any(combo)
-        at = self._est.ekf.pose if self.goal_source == "estimate" else self._pose
-        self._at = at
-        x, y = float(at[0]), float(at[1])  # geometry.in_circles' closed discs, in scalars
-        self._bits = np.array([1.0 if (x - cx) * (x - cx) + (y - cy) * (y - cy) <= rad * rad else 0.0
-                               for cx, cy, rad in self._stimuli])
+    def _read(self, pose: np.ndarray, frame: tuple[np.ndarray, np.ndarray] | None = None,
+              xs: list[float] | None = None, true_d: list[float] | None = None) -> None:
+        """Sense at the current state (true ``pose``): IR reading, safe mask, bits.
 
-    def _features(self) -> np.ndarray:
+        ``frame``: the robot's base frame in this state, ``xs`` the estimate as floats,
+        ``true_d`` the rays' exact distances, if the caller has them (else queried).  The
+        readings and bits are kept as Python lists (``info`` gets fresh arrays of them).
+        """
+        self._pose = pose
+        self._ranges, self._detected = ranges, _ = self.world.ir.read_lists(self.np_random, frame, true_d)
+        r0, r1, r2 = ranges
+        combo = (r0 <= CLOSE_RANGE_M, r1 <= CLOSE_RANGE_M, r2 <= CLOSE_RANGE_M)
+        self._mask = self._mask_of[combo]  # read-only; copied into info
+        self._close = r0 <= CLOSE_RANGE_M or r1 <= CLOSE_RANGE_M or r2 <= CLOSE_RANGE_M
+        if self.goal_source == "estimate":
+            x, y = self._est.ekf.x[:2, 0].tolist() if xs is None else xs[:2]
+        else:
+            x, y = float(pose[0]), float(pose[1])
+        self._at_xy = (x, y)
+        # geometry.in_circles' closed discs, in scalars
+        self._bits = [1.0 if (x - cx) * (x - cx) + (y - cy) * (y - cy) <= rad * rad else 0.0
+                      for cx, cy, rad in self._stimuli]
+
+    def _goal_test(self) -> list[bool]:
+        """Whether the goal-test pose lies in each goal's closed disc (row 0: the own task).
+
+        ``dx * dx + dy * dy <= r * r`` on Python floats: the numbers of the vectorised
+        ``einsum("ij,ij->i", d, d) <= r * r`` bit for bit (``tests/test_evobot_env.py``).
+        """
+        x, y = self._at_xy
+        out = []
+        for gx, gy, r2 in self._goals:
+            dx, dy = x - gx, y - gy
+            out.append(dx * dx + dy * dy <= r2)
+        return out
+
+    def _features(self, xs: list[float] | None = None) -> np.ndarray:
         """``self.feature_spec.encode(estimate, bits)`` through the spec's scalar
         :meth:`~agents.features.FeatureSpec.state_indices` (~10x faster than ``encode``).
 
-        The same rules as :meth:`agents.features.FeatureSpec.active_indices` bit for bit;
+        ``xs``: the estimate as a list of floats if the caller has it.  The same rules as
+        :meth:`agents.features.FeatureSpec.active_indices` bit for bit;
         ``tests/test_evobot_env.py`` checks equality with ``encode`` for every representation.
         """
         spec = self.feature_spec
         f = np.zeros(spec.n_features)
         if self._n_bits:
-            f[: self._n_bits] = self._bits
-        f[spec.state_indices(self._est.ekf.x[:, 0].tolist())] = 1.0
+            for i, b in enumerate(self._bits):
+                if b:
+                    f[i] = 1.0
+        if xs is None:
+            xs = self._est.ekf.x[:3, 0].tolist()
+        for i in spec.state_indices(xs):
+            f[i] = 1.0
         return f
 
-    def _obs(self) -> np.ndarray:
-        o = np.asarray(self._est.ekf.pose, dtype=np.float32)  # a new array
-        return np.minimum(np.maximum(o, self._obs_low), self._obs_high)
+    def _obs(self, xs: list[float] | None = None) -> np.ndarray:
+        """The estimate as float32 clipped into the Box (a new array)."""
+        o = np.array(self._est.ekf.x[:3, 0].tolist() if xs is None else xs, dtype=np.float32)
+        np.maximum(o, self._obs_low, out=o)
+        return np.minimum(o, self._obs_high, out=o)
 
-    def _info(self, rewards: np.ndarray, reached: np.ndarray, held: bool) -> dict[str, Any]:
-        est = self._est.ekf
+    def _info(self, rewards: list[float], reached: list[bool], held: bool, xs: list[float],
+              estimate: np.ndarray) -> dict[str, Any]:
+        """The info dict (module docstring); ``estimate``: a fresh array the env does not keep."""
         k = 1 if self._own else 0
         return {
             "pose": self._pose.copy(),
-            "estimate": est.pose,
-            "covariance": est.cov,
-            "ir_ranges": self._ranges.copy(),
-            "ir_detected": self._detected.copy(),
+            "estimate": estimate,
+            "covariance": self._est.ekf.cov,
+            "ir_ranges": np.array(self._ranges),
+            "ir_detected": np.array(self._detected, dtype=bool),
             "close": bool(self._close),
             "safe_mask": self._mask.copy(),
             "held": bool(held),
-            "env_bits": self._bits.copy(),
-            "features": self._features(),
-            "task_rewards": rewards[k:].copy(),
-            "task_reached": reached[k:].copy(),
-            "time_s": self._steps * self.timing.control_dt,
+            "env_bits": np.array(self._bits, dtype=float),
+            "features": self._features(xs),
+            "task_rewards": np.array(rewards[k:], dtype=float),
+            "task_reached": np.array(reached[k:], dtype=bool),
+            "time_s": self._steps * self._control_dt,
         }
 
     # ------------------------------------------------------------------ gymnasium API
@@ -248,11 +289,13 @@ class EvoBotEnv(gym.Env):
 
             self._est = make_estimator(self.localization_profile, self.world.model.track_width,
                                        self.timing.control_dt, self.np_random, x0=pose)
-        self._wheels = w.robot.wheel_angles()
+        self._wheels = w.robot.wheel_angle_pair()
         self._steps = 0
-        self._read(w.robot.pose2d())
-        n = len(self._goal_r)
-        return self._obs(), self._info(np.zeros(n), np.zeros(n, dtype=bool), False)
+        self._read(*w.robot.pose2d_and_frame())
+        n = len(self._goals)
+        est = self._est.ekf.pose
+        xs = est.tolist()
+        return self._obs(xs), self._info([0.0] * n, [False] * n, False, xs, est)
 
     def step(self, action) -> tuple[np.ndarray, float, bool, bool, dict]:
         """One control step (1/3 s): gating, physics, EKF, sensing, rewards (module docstring)."""
@@ -264,21 +307,27 @@ class EvoBotEnv(gym.Env):
         held = not self._mask[a]
         w = self.world
         w.step(None if held else a)
-        wheels = w.robot.wheel_angles()
-        d = (wheels - self._wheels) * w.model.wheel_radius
-        self._wheels = wheels
+        robot = w.robot
+        # the PyBullet queries first: one base-pose query for the EKF and the rays; the
+        # rays are cast now, their noise drawn after the EKF's (the order of the draws)
+        pose, frame = robot.pose2d_and_frame()
+        true_d = w.ir.true_distance_list(frame)
+        wl, wr = robot.wheel_angle_pair()  # encoders: travel = angle change x radius
+        wl0, wr0 = self._wheels
+        rad = self._wheel_radius
+        self._wheels = (wl, wr)
         self._steps += 1
-        pose = w.robot.pose2d()
-        self._est.step(d[0], d[1], pose)
-        self._read(pose)
-        delta = self._at[:2] - self._goal_xy
-        reached = np.einsum("ij,ij->i", delta, delta) <= self._goal_r * self._goal_r
+        # the estimate [x, y, theta] (a fresh array: it goes into info as it is)
+        est = self._est.step((wl - wl0) * rad, (wr - wr0) * rad, pose)
+        xs = est.tolist()
+        self._read(pose, frame, xs, true_d)
+        reached = self._goal_test()
         penalty = CLOSE_PENALTY if (self._close or held) else STEP_REWARD
-        rewards = np.where(reached, GOAL_REWARD, penalty)
+        rewards = [GOAL_REWARD if hit else penalty for hit in reached]
         reward = float(rewards[0]) if self._own else float(penalty)
         terminated = bool(self._own and self.terminate_on_goal and reached[0])
         truncated = not terminated and self._steps >= self.max_episode_steps
-        return self._obs(), reward, terminated, truncated, self._info(rewards, reached, held)
+        return self._obs(xs), reward, terminated, truncated, self._info(rewards, reached, held, xs, est)
 
     def overlay(self, text: str = ""):
         """The :class:`evobot_sim.render.Overlay` of the current state."""
@@ -286,8 +335,8 @@ class EvoBotEnv(gym.Env):
 
         starts, dirs = self.world.ir.rays_world()
         ir = self.world.ir.model
-        return Overlay(starts, dirs, self._ranges.copy(), self._detected.copy(), self._est.ekf.pose,
-                       self._est.ekf.cov, CLOSE_RANGE_M, ir.max_range_m, text=text,
+        return Overlay(starts, dirs, np.array(self._ranges), np.array(self._detected, dtype=bool),
+                       self._est.ekf.pose, self._est.ekf.cov, CLOSE_RANGE_M, ir.max_range_m, text=text,
                        highlight=self.task_name)
 
     def render(self) -> np.ndarray | None:
