@@ -71,19 +71,22 @@ def two_blocks(seed: int, M: int = 6, D: int = 40) -> np.ndarray:
     return X
 
 
+@pytest.mark.parametrize("engine", ["direct", "span"])
 @pytest.mark.parametrize("schedule", ["pass", "sample"])
 @pytest.mark.parametrize("new_error", ["mean", "zero"])
-def test_direct_engine_matches_reference_with_growth(schedule, new_error):
+def test_engine_matches_reference_with_growth(engine, schedule, new_error):
     X = two_blocks(1)
     n = 60 if schedule == "pass" else 400
     cfg = short(n, schedule=schedule, new_error=new_error, growth_threshold=0.3 if schedule == "pass" else 0.05)
     W0 = np.random.default_rng(5).random((4, X.shape[1]))
     g = GSOM(W0, cfg, rng=7)
-    log = g.train(X, engine="direct")
+    log = g.train(X, engine=engine)
     W_ref, sizes = reference_train(W0, X, cfg, np.random.default_rng(7))
+    assert log.engine == engine and log.grew.any()
     assert log.n_nodes.tolist() == sizes
     assert g.nodes.shape == W_ref.shape
     np.testing.assert_allclose(g.nodes, W_ref, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(g.node_norms, np.linalg.norm(W_ref, axis=1), atol=1e-10)
 
 
 @pytest.mark.parametrize("schedule", ["pass", "sample"])
@@ -108,23 +111,6 @@ def test_coefficient_engine_with_growth_matches_reference():
     W_ref, sizes = reference_train(W0, X, cfg, np.random.default_rng(7))
     assert log.n_nodes.tolist() == sizes and log.grew.any()
     np.testing.assert_allclose(g.nodes, W_ref, rtol=0, atol=1e-10)
-
-
-@pytest.mark.parametrize("schedule", ["pass", "sample"])
-@pytest.mark.parametrize("new_error", ["mean", "zero"])
-def test_span_engine_matches_reference_with_growth(schedule, new_error):
-    X = two_blocks(1)
-    n = 60 if schedule == "pass" else 400
-    cfg = short(n, schedule=schedule, new_error=new_error, growth_threshold=0.3 if schedule == "pass" else 0.05)
-    W0 = np.random.default_rng(5).random((4, X.shape[1]))
-    g = GSOM(W0, cfg, rng=7)
-    log = g.train(X, engine="span")
-    W_ref, sizes = reference_train(W0, X, cfg, np.random.default_rng(7))
-    assert log.engine == "span" and log.grew.any()
-    assert log.n_nodes.tolist() == sizes
-    assert g.nodes.shape == W_ref.shape
-    np.testing.assert_allclose(g.nodes, W_ref, rtol=0, atol=1e-10)
-    np.testing.assert_allclose(g.node_norms, np.linalg.norm(W_ref, axis=1), atol=1e-10)
 
 
 def test_span_engine_matches_reference_without_growth_and_breaks_exact_ties_alike():
