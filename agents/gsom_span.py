@@ -15,16 +15,18 @@ computed once per call):
 * |w_j|² follows the same O(N) rule as the other engines
   (|w'|² = (1-a)²|w|² + 2a(1-a)·w·x + a²|x|²), refreshed exactly every 128 steps;
 * line 9 on all nodes at once, a_j = κ·h_j: C_j ← (1-a_j)·C_j + a_j·e_m and
-  P_j ← (1-a_j)·P_j + a_j·G[m, inputs]: one scaled row update of the joint matrix [C | P];
+  P_j ← (1-a_j)·P_j + a_j·G[m, inputs], i.e. [C | P] ← [diag(1-a) | a]·[C | P; R_m]
+  with R_m = [e_m | G[m, inputs]]: one (N × N+1)·(N+1 × K+M) matrix product;
 * growth applies :func:`agents.gsom.grow_square_rows` to the rows of [C | P].
 
-One step then costs O(N·(K + M)) whatever the dimension D, in about a dozen small numpy
+One step then costs O(N²·(K + M)) whatever the dimension D, in about a dozen small numpy
 calls; the weights are formed once, W = C·b, when training ends.  Against the "coef"
 engine (whose basis holds the inputs only, with the initial nodes carried separately,
-and which forms w·x by a product at every step) it is ≈ 1.8x faster on the knowledge
-base's trainings (9-16 nodes, N+1 inputs of 1836 values: 12 vs 23 µs per step).  The map
-is the same up to rounding; as with the other engines, a near-tie of the winner search
-(cosines equal to ~1e-16) can resolve differently and the maps then part.
+and which forms w·x by a product at every step) it takes ≈ 0.45-0.5x the time on the
+knowledge base's trainings (4-16 nodes, N+1 inputs of 1836 values: ≈ 10 vs 22 µs per
+step, ``evobot-sim bench kb``); the N² makes it the slower one from about 50 nodes.  The
+map is the same up to rounding; as with the other engines, a near-tie of the winner
+search (cosines equal to ~1e-16) can resolve differently and the maps then part.
 
 The neighbourhood values h = exp(-d²/2σ²) (d: grid distance to the winner), with
 h < ``h_cutoff`` set to 0, are tabulated once per pass for every possible winner; a node
