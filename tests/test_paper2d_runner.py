@@ -63,3 +63,22 @@ def test_job_keys_follow_the_config(jobs):
     # what a job does not use does not change its key: figures share jobs
     same = sequence_jobs(replace(TINY, epsilons=(0.3, 0.5)), patterns)
     assert {job_key(j) for j in jobs} < {job_key(j) for j in same}
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_episode_progress_reaches_every_job_unit_and_changes_nothing(jobs, serial, workers, monkeypatch):
+    from evobot_sim.experiments import runner
+
+    final = {}
+
+    class RecordingBar(runner.tqdm):  # the real bar, remembering where it ended
+        def close(self):
+            final[self.desc] = (self.n, self.total)
+            super().close()
+
+    monkeypatch.setattr(runner, "tqdm", RecordingBar)
+    assert all(j.units == 5 * 1 * TINY.episodes for j in jobs)  # 5 tasks x 1 run x episodes
+    res = run_jobs(jobs, None, workers=workers, progress=True, desc="t")
+    assert final["t (units)"] == (40, 40) and final["t"] == (4, 4)  # 4 jobs x 10 episodes
+    assert_same(serial, res)
+    assert runner._PROGRESS is None  # nothing left listening after the run

@@ -61,7 +61,7 @@ from arena.layout import load_layout
 
 from ..world2d import KinematicWorld2D
 from .nav import EndMask, GoalNav
-from .runner import Job, run_jobs
+from .runner import Job, report_progress, run_jobs
 
 __all__ = ["Paper2DConfig", "discover_tasks", "run_sequences", "run_paper2d", "merge_results", "STRATEGIES",
            "PAPER_STRATEGIES", "LOGGED"]
@@ -233,7 +233,8 @@ def learn_batch(c: Paper2DConfig, world, spec, targets: np.ndarray, strategy, rn
     env = GoalNav(world, spec, targets, B, per_agent=True)
     rec = EndMask(strategy)
     evaluate = DeferredEvaluation(c, world, spec, targets, eval_rng, rec)
-    log = learn(env, learner, 0, rec, c.episodes, rng, max_steps=c.max_steps, evaluate=evaluate, trace_agent0=trace)
+    log = learn(env, learner, 0, rec, c.episodes, rng, max_steps=c.max_steps, evaluate=evaluate, trace_agent0=trace,
+                progress=report_progress)
     learner.check_finite()
     log.evaluation = evaluate.flush()
     log.initial_abs_max = initial_abs_max
@@ -347,8 +348,10 @@ def sequence_jobs(cfg: Paper2DConfig, patterns) -> list[Job]:
             for ch in chunks:
                 if (s, e_job, ch[0]) not in seen:
                     seen.add((s, e_job, ch[0]))
+                    n_tasks = len(cfg.unrelated_sources) + 1 if s == "som_advice_unrelated" else len(patterns)
                     jobs.append(Job(_sequence_job, {"cfg": own(e_job, s, ch), "patterns": [list(p) for p in patterns],
-                                                    "strategy": s, "epsilon": e_job, "runs": ch}, f"{s}:eps={e_job}:{ch[0]}"))
+                                                    "strategy": s, "epsilon": e_job, "runs": ch}, f"{s}:eps={e_job}:{ch[0]}",
+                                    units=n_tasks * len(ch) * cfg.episodes))  # episodes, reported by learn()
     return jobs
 
 
@@ -386,7 +389,8 @@ def run_sequences(cfg: Paper2DConfig, out_dir: str | Path, workers: int = 2, pro
     load_layout(cfg.layout)  # a bad layout fails here, before any work
     patterns, names = discover_tasks(cfg)
     jobs = sequence_jobs(cfg, patterns)
-    results = run_jobs(jobs, out_dir, workers=workers, progress=progress, desc="paper2d runs", backend=backend)
+    results = run_jobs(jobs, out_dir, workers=workers, progress=progress, desc="paper2d runs", backend=backend,
+                       unit="episodes")
     return patterns, names, merge_results(cfg, jobs, results)
 
 

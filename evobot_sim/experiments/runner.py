@@ -7,6 +7,11 @@ atomically to ``<folder>/jobs/<key>.npz`` as soon as it arrives; a later run wit
 folder loads it instead of recomputing, and a job whose config differs gets a different
 key, so results of different configs never mix.
 
+Progress: one bar counts finished jobs; a job that declares ``units`` (e.g. its
+episodes) and calls :func:`report_progress` as it goes also moves a second bar, so an
+hour-long job is not silent (process backend and in-process runs; on Ray only the job
+bar moves).  Reporting never changes a result.
+
 Results are identical whatever the backend and the number of workers: every job seeds its
 own generator from its kwargs, jobs never share state, and results are returned in job
 order.  ``tests/test_paper2d_runner.py`` checks 1 vs 2 workers and process vs Ray.
@@ -35,8 +40,9 @@ import ctypes
 import hashlib
 import io
 import json
+import multiprocessing
 import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -48,7 +54,7 @@ from agents.atomic_io import atomic_write_bytes
 
 from ..errors import InputError
 
-__all__ = ["Job", "job_key", "run_jobs", "BACKENDS", "ray_available", "single_threaded_blas"]
+__all__ = ["Job", "job_key", "run_jobs", "report_progress", "BACKENDS", "ray_available", "single_threaded_blas"]
 
 BACKENDS = ("process", "ray")
 
@@ -58,6 +64,7 @@ class Job:
     fn: Callable[..., dict]
     kwargs: dict
     label: str = ""
+    units: int = 0  # work units the job reports through report_progress (0: none); not in its key
 
 
 def job_key(job: Job) -> str:
@@ -150,7 +157,26 @@ def single_threaded_blas():
                 os.environ[k] = v
 
 
-def _worker_init() -> None:
+_PROGRESS: Callable[[int], None] | None = None  # where report_progress counts, while jobs run
+
+
+def report_progress(n: int = 1) -> None:
+    """Count ``n`` finished work units of the running job (a no-op when nobody listens)."""
+    if _PROGRESS is not None:
+        _PROGRESS(n)
+
+
+def _shared_adder(counter) -> Callable[[int], None]:
+    def add(n: int) -> None:
+        with counter.get_lock():
+            counter.value += n
+
+    return add
+
+
+def _worker_init(counter=None) -> None:
+    global _PROGRESS
+    _PROGRESS = None if counter is None else _shared_adder(counter)
     for _, set_ in _blas_libs():
         set_(1)
 
@@ -160,11 +186,17 @@ def _call_single(job: Job) -> dict:
         return _call(job)
 
 
-def _run_process(jobs: list[Job], todo: list[int], workers: int, finish) -> None:
-    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), initializer=_worker_init) as pool:
-        futures = {pool.submit(_call, jobs[i]): i for i in todo}
-        for f in as_completed(futures):
-            finish(futures[f], f.result())
+def _run_process(jobs: list[Job], todo: list[int], workers: int, finish, units_bar=None) -> None:
+    counter = multiprocessing.Value("q", 0) if units_bar is not None else None
+    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), initializer=_worker_init,
+                             initargs=(counter,)) as pool:
+        pending = {pool.submit(_call, jobs[i]): i for i in todo}
+        while pending:
+            done, _ = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
+            for f in done:
+                finish(pending.pop(f), f.result())
+            if counter is not None:
+                units_bar.update(counter.value - units_bar.n)
 
 
 def _run_ray(jobs: list[Job], todo: list[int], workers: int, finish) -> None:
@@ -191,13 +223,15 @@ def _run_ray(jobs: list[Job], todo: list[int], workers: int, finish) -> None:
 
 
 def run_jobs(jobs: list[Job], folder: str | Path | None = None, workers: int = 2,
-             progress: bool = True, desc: str = "jobs", backend: str = "process") -> list[dict]:
+             progress: bool = True, desc: str = "jobs", backend: str = "process", unit: str = "units") -> list[dict]:
     """Run ``jobs`` (resuming from ``folder/jobs`` if given) and return their results in order.
 
-    Jobs are submitted in list order (put the longest first).  With one worker (or one
+    Jobs are submitted in list order (put the longest first).  ``unit`` names what the
+    jobs' ``units`` count (the second bar).  With one worker (or one
     job to do) they run in this process; every job runs with one BLAS thread
     (:func:`single_threaded_blas`), wherever it runs.
     """
+    global _PROGRESS
     if workers < 1:
         raise InputError(f"workers must be >= 1, got {workers}")
     if backend not in BACKENDS:
@@ -211,6 +245,10 @@ def run_jobs(jobs: list[Job], folder: str | Path | None = None, workers: int = 2
         if results[i] is None:
             todo.append(i)
     bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc=desc, disable=not progress, leave=False)
+    units = sum(jobs[i].units for i in todo)
+    units_bar = (tqdm(total=units, desc=f"{desc} ({unit})", unit=unit[:-1] if unit.endswith("s") else unit,
+                      leave=False, position=1)
+                 if progress and units and backend != "ray" else None)
 
     def finish(i: int, res: dict) -> None:
         results[i] = res
@@ -221,10 +259,16 @@ def run_jobs(jobs: list[Job], folder: str | Path | None = None, workers: int = 2
     if backend == "ray" and todo:
         _run_ray(jobs, todo, workers, finish)
     elif workers == 1 or len(todo) == 1:
-        with single_threaded_blas():
-            for i in todo:
-                finish(i, _call(jobs[i]))
+        _PROGRESS = None if units_bar is None else units_bar.update
+        try:
+            with single_threaded_blas():
+                for i in todo:
+                    finish(i, _call(jobs[i]))
+        finally:
+            _PROGRESS = None
     elif todo:
-        _run_process(jobs, todo, workers, finish)
+        _run_process(jobs, todo, workers, finish, units_bar)
+    if units_bar is not None:
+        units_bar.close()
     bar.close()
     return results  # type: ignore[return-value]
