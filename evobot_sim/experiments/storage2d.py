@@ -38,7 +38,7 @@ from ..world2d import KinematicWorld2D
 from .nav import GoalNav
 from .paper2d import Paper2DConfig
 from .report2d import write_figure
-from .runner import Job, job_key, run_jobs
+from .runner import Job, job_key, report_progress, run_jobs
 
 __all__ = ["ScalingConfig", "GrowthConfig", "fig_scaling", "fig_growth", "learn_from_random_stream"]
 
@@ -129,6 +129,7 @@ def _kb_job(cfg: dict, threshold: float, weights_files: list[str], weights_keys:
         n_tasks.append(kb.n_tasks)
         n_nodes.append(kb.n_nodes)
         seconds.append(time.perf_counter() - t)
+        report_progress(len(chunk))
     q = kb.quantisation_report(W)  # how well the final map represents every stored task
     return {"n_tasks": np.array(n_tasks), "n_nodes": np.array(n_nodes), "seconds": np.array(seconds),
             "best_cosine": q.best_cosine}
@@ -146,8 +147,9 @@ def fig_scaling(cfg: ScalingConfig, out: str | Path, workers: int = 2, backend: 
     files = [str(out / "jobs" / f"{job_key(j)}.npz") for j in learn]
     t_learn = time.perf_counter() - t0
     kb_jobs = [Job(_kb_job, {"cfg": cfg.to_dict(), "threshold": g, "weights_files": files,
-                             "weights_keys": [job_key(j) for j in learn]}, f"G_T={g}") for g in cfg.thresholds]
-    res = run_jobs(kb_jobs, out, workers, progress, "scaling: knowledge bases", backend)
+                             "weights_keys": [job_key(j) for j in learn]}, f"G_T={g}", units=cfg.n_tasks)
+               for g in cfg.thresholds]
+    res = run_jobs(kb_jobs, out, workers, progress, "scaling: knowledge bases", backend, unit="tasks")
     fig, (a1, a2) = plots.plt.subplots(1, 2, figsize=(9, 3.4))
     rows, final = [], {}
     for g, r in zip(cfg.thresholds, res):
