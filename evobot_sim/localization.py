@@ -264,10 +264,7 @@ class PoseEKF(ExtendedKalmanFilter):
         """Correct with a yaw measurement (rad); ``R`` = ``sigma_yaw^2``."""
         z = self._z1  # filled in place: filterpy's update keeps a deep copy
         z[0, 0] = float(yaw)
-        self.update(z, _H_of_heading, _h_heading, residual=_residual_first_angle)  # R: self.R
-        x = self.x
-        x[2, 0] = math.remainder(x[2, 0], _TWO_PI)
-        self.x_post = x.copy()
+        self._update_wrapped(z, _H_of_heading, _h_heading, self.R)
 
     def update_position(self, xy) -> None:
         """Correct with a position fix ``(x, y)`` (m) alone; ``R = sigma_fix^2 I``."""

@@ -319,9 +319,8 @@ class RobotHandle:
         The same numbers as the two calls made separately (one
         ``getBasePositionAndOrientation`` instead of two; issue 4's speed target).
         """
-        lpos, m = self._link_frame()
-        return (np.array([lpos[0], lpos[1], np.arctan2(m[3], m[0])]),
-                (np.array(lpos, dtype=float), np.array(m, dtype=float).reshape(3, 3)))
+        frame = self.base_frame()
+        return self.pose2d(frame), frame
 
     def wheel_angle_pair(self) -> tuple[float, float]:
         """:meth:`wheel_angles` as two Python floats (the same numbers, no array)."""

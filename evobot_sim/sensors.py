@@ -252,13 +252,7 @@ class IRSensors:
 
     def true_distances(self, frame: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         """Exact distance (m) from each sensor origin to the first obstacle, inf if none."""
-        starts, dirs = self.rays_world(frame)
-        starts = starts + dirs * self.start_offset
-        d, self_hits = cast_rays(self.handle.client_id, starts, dirs,
-                                 self.model.ray_length_m - self.start_offset,
-                                 ignore_body=self.handle.body_id)
-        self.self_hits += self_hits
-        return d + self.start_offset
+        return np.array(self.true_distance_list(frame), dtype=float)
 
     def read(self, rng: np.random.Generator,
              frame: tuple[np.ndarray, np.ndarray] | None = None) -> IRReading:
