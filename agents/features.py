@@ -330,7 +330,7 @@ class FeatureSpec:
 
         8 · (11 · 11 · 8) = 7,744 tile features + 3 = 7,747 (no hashing needed).  Why these
         sizes: a tile is 18 cm × 18 cm × 45° — the breadth of generalisation, about 5.5
-        straight steps (33 mm each, :mod:`evobot_sim.drive`) and one spin step (54.6°);
+        straight steps (33 mm each, :mod:`evobot_sim.robot.drive`) and one spin step (54.6°);
         with 8 tilings the resolution is 2.25 cm and 5.6°, finer than one step (33 mm,
         15.6° per curve step), so neighbouring states a step apart stay distinguishable.
         8 = 2^3 tilings is the smallest power of two that resolves a step (4 would give

@@ -43,9 +43,8 @@ a row and a column symmetrically, so both layouts give the same map up to transp
 Speed (both engines give the same map up to rounding; near-ties may resolve differently):
 ``"direct"`` updates w in place (w_j -= κh_j(w_j - x) via a preallocated buffer, an exact
 no-op where h = 0), norms updated in O(N) from the winner-search dot products (exact
-refresh every 128 steps).  ``"coef"``: each update is a convex combination, so
-w_j = β_j·w0_j + Σ_m C_jm·x_m exactly and a step costs O(N·M) given X·Xᵀ and X·W0ᵀ; the
-basis is all inputs if M ≤ D/2 (the knowledge base), else blocks of the next 32 draws.
+refresh every 128 steps).  ``"coef"`` (:mod:`agents.gsom_coef`): the nodes as
+w_j = β_j·w0_j + Σ_m C_jm·x_m over a basis of inputs, O(N·M) per step.
 Per-step products use ``np.einsum``: threaded OpenBLAS made small products up to 3.6×
 slower on this shared 2-core machine.  64 nodes × 4015-dim, 65 inputs, 1000 passes:
 "coef" ≈ 3 s, "direct" ≈ 60 s.  ``"span"`` (:mod:`agents.gsom_span`, opt-in through
@@ -58,15 +57,16 @@ the other studies keep "auto", so their numbers stay those already reported.
 
 from __future__ import annotations
 
-import json
 import math
-import numbers
 import time
-from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
 from .growth_analysis import de_a_max_dN, e_a_max, square_growth  # noqa: F401  (re-exported)
+from .gsom_coef import CoefEngine
+from .gsom_config import ENGINES, GSOMConfig, TrainLog
+from .gsom_grid import grow_square_rows  # noqa: F401  (re-exported)
+from .gsom_span import SpanEngine
 from .similarity import cosine_to_rows, row_norms
 
 __all__ = ["GSOMConfig", "TrainLog", "GSOM", "ENGINES", "grow_square_rows", "e_a_max", "de_a_max_dN", "square_growth"]
@@ -74,139 +74,6 @@ __all__ = ["GSOMConfig", "TrainLog", "GSOM", "ENGINES", "grow_square_rows", "e_a
 _TINY = 1e-300
 _REFRESH = 128  # exact norm refresh every this many updates (coef engine: at least every M)
 _BLOCK = 32  # coefficient basis = the next _BLOCK draws when the input set is large
-ENGINES = ("auto", "direct", "coef", "span")
-
-
-@dataclass(frozen=True)
-class GSOMConfig:
-    """Every hyperparameter of Algorithm 1 (defaults: paper + ``GSOM_add_new.m``).
-
-    Parameters
-    ----------
-    initial_nodes : int
-        N, a perfect square (4 = 2×2).
-    sigma0, tau1, kappa0, tau2 : float
-        σ = σ0·exp(-i/τ1), κ = κ0·exp(-i/τ2).
-    growth_threshold : float
-        G_T of Eq. 3 (``inf`` disables growth).
-    n_iter : int
-        N_iter.
-    schedule : {"pass", "sample"}, new_error : {"mean", "zero"}
-        See the module docstring.
-    max_nodes : int or None
-        No growth beyond this many nodes (memory limit).
-    h_cutoff : float
-        Neighbourhood values h below this are treated as 0.
-    engine : {"auto", "direct", "coef", "span"}
-        How :meth:`GSOM.train` computes (not a hyperparameter: the engines give the same
-        map up to rounding; module docstring).
-    """
-
-    initial_nodes: int = 4
-    sigma0: float = 50.0
-    tau1: float = 1000.0 / math.log(50.0)
-    kappa0: float = 0.1
-    tau2: float = 1000.0
-    growth_threshold: float = 0.3
-    n_iter: int = 1000
-    schedule: str = "pass"
-    new_error: str = "zero"
-    max_nodes: int | None = None
-    h_cutoff: float = 1e-6
-    engine: str = "auto"
-
-    def __post_init__(self) -> None:
-        n, cap = self.initial_nodes, self.max_nodes
-        real, integral = numbers.Real, numbers.Integral
-        pos = lambda v: isinstance(v, real) and math.isfinite(v) and v > 0  # noqa: E731
-        checks = {
-            "initial_nodes": (isinstance(n, integral) and n >= 1 and math.isqrt(n) ** 2 == n,
-                              "a positive perfect square"),
-            "sigma0": (pos(self.sigma0), "finite and > 0"), "tau1": (pos(self.tau1), "finite and > 0"),
-            "kappa0": (pos(self.kappa0) and self.kappa0 <= 1, "in (0, 1]"), "tau2": (pos(self.tau2), "finite and > 0"),
-            "growth_threshold": (isinstance(self.growth_threshold, real) and self.growth_threshold >= 0, ">= 0"),
-            "n_iter": (isinstance(self.n_iter, integral) and self.n_iter >= 1, "a positive integer"),
-            "schedule": (self.schedule in ("pass", "sample"), "'pass' or 'sample'"),
-            "new_error": (self.new_error in ("mean", "zero"), "'mean' or 'zero'"),
-            "max_nodes": (cap is None or isinstance(cap, integral) and cap >= n, "None or an integer >= initial_nodes"),
-            "h_cutoff": (isinstance(self.h_cutoff, real) and 0 <= self.h_cutoff < 1, "in [0, 1)"),
-            "engine": (self.engine in ENGINES, f"one of {ENGINES}"),
-        }
-        for name, (ok, what) in checks.items():
-            if not ok:
-                raise ValueError(f"{name} must be {what}, got {getattr(self, name)!r}")
-
-    def to_json(self) -> str:
-        return json.dumps(asdict(self), sort_keys=True)
-
-    @classmethod
-    def from_json(cls, text: str) -> "GSOMConfig":
-        d = json.loads(text)
-        if not isinstance(d, dict):
-            raise ValueError("GSOM config JSON must be an object")
-        if set(d) - set(cls.__dataclass_fields__):
-            raise ValueError(f"unknown GSOM config keys: {sorted(set(d) - set(cls.__dataclass_fields__))}")
-        return cls(**d)
-
-
-@dataclass
-class TrainLog:
-    """What happened in one :meth:`GSOM.train` call, one entry per growth check.
-
-    ``n_nodes[k]`` is the map size after check k (size during step k is
-    ``n_nodes[k-1]``, or ``initial_nodes`` for k = 0); ``total_error[k]`` is E_k;
-    ``delta_per_node[k]`` = (E_k - E_{k-1})/N (Eq. 3); ``grew[k]`` whether the map grew;
-    ``cap_blocked[k]`` whether Eq. 3 held but ``max_nodes`` prevented growth.
-    """
-
-    schedule: str
-    initial_nodes: int
-    engine: str
-    n_nodes: np.ndarray
-    total_error: np.ndarray
-    delta_per_node: np.ndarray
-    grew: np.ndarray
-    cap_blocked: np.ndarray
-    seconds: float = 0.0
-    growth_steps: np.ndarray = field(init=False)
-
-    def __post_init__(self) -> None:
-        self.growth_steps = np.flatnonzero(self.grew)
-
-    @property
-    def final_nodes(self) -> int:
-        return int(self.n_nodes[-1]) if len(self.n_nodes) else int(self.initial_nodes)
-
-    def to_dict(self, full: bool = False) -> dict:
-        d = {"schedule": self.schedule, "engine": self.engine, "initial_nodes": int(self.initial_nodes),
-             "final_nodes": self.final_nodes, "growth_steps": self.growth_steps.tolist(),
-             "cap_hits": int(self.cap_blocked.sum()), "seconds": round(self.seconds, 4)}
-        if full:
-            d.update(n_nodes=self.n_nodes.tolist(), total_error=self.total_error.tolist(),
-                     delta_per_node=self.delta_per_node.tolist())
-        return d
-
-
-def grow_square_rows(rows: np.ndarray, side: int) -> np.ndarray:
-    """Square growth (Section 3.1) of per-node rows (side², L) → ((side+1)², L).
-
-    A column east and a row south; a new node is the mean of its *existing*
-    8-neighbours in the old map (``neighbour_indices.m``), the new corner the old corner.
-    Linear in the rows, so it applies to weights and to coefficients alike.
-    """
-    s, L = side, rows.shape[1]
-    old = rows.reshape(s, s, L)
-    new = np.empty((s + 1, s + 1, L))
-    new[:s, :s] = old
-
-    def neighbour_mean(line: np.ndarray) -> np.ndarray:  # mean of line[k-1..k+1] that exist
-        p, o = np.pad(line, ((1, 1), (0, 0))), np.pad(np.ones(len(line)), 1)
-        return (p[:-2] + p[1:-1] + p[2:]) / (o[:-2] + o[1:-1] + o[2:])[:, None]
-
-    new[:s, s] = neighbour_mean(old[:, s - 1])  # east column: old neighbours in column s-1
-    new[s, :s] = neighbour_mean(old[s - 1, :])  # south row: old neighbours in row s-1
-    new[s, s] = old[s - 1, s - 1]  # new corner: only the old corner exists
-    return new.reshape((s + 1) ** 2, L)
 
 
 class GSOM:
@@ -249,7 +116,7 @@ class GSOM:
         N = W.shape[0]
         self._dots, self._nrm, self._cos = np.empty(N), np.empty(N), np.empty(N)
         self._buf = None  # allocated lazily by the direct engine
-        self._coef = None
+        self._coef = None  # a CoefEngine while "coef" trains (self._W is then its W0)
         self._span = None  # a SpanEngine while "span" trains (self._W is then stale)
 
     @property
@@ -351,41 +218,21 @@ class GSOM:
         Ww -= buf
         return win, c
 
-    # ------------------------------------------------------------------ coefficient engine
-    def _coef_start(self, X: np.ndarray, K: np.ndarray) -> None:
-        N, M = self._W.shape[0], X.shape[0]
-        self._coef = (X, K, X @ self._W.T, np.ones(N), np.zeros((N, M)))  # X, K, G0ᵀ, β, C
-
+    # ------------------------------------------------------------------ engine state
     def _materialise(self) -> None:
-        """Leave coefficient space: w_j = β_j·w0_j + Σ_m C_jm·x_m (span engine: W = C·b)."""
+        """Leave coefficient space (coef engine: W = β·W0 + C·X; span engine: W = C·b)."""
         if self._span is not None:
             self._set_nodes(self._span.weights())
             return
         if self._coef is None:
             return
-        X, K, _, beta, C = self._coef
-        W = beta[:, None] * self._W
-        W += C @ X
-        self._W, self._buf, self._coef = W, None, None
-
-    def _coef_present(self, m: int, R: int, T: tuple) -> None:
-        X, K, G0T, beta, C = self._coef
-        dots = np.einsum("ij,j->i", C, K[m], out=self._dots)  # w_j·x_m = β_j·w0_j·x_m + Σ_k C_jk·x_k·x_m
-        dots += beta * G0T[m]
-        win, c, grid, tab = self._step(dots, K[m, m], R, T)
-        s = self._side
-        beta.reshape(s, s)[grid] *= T[1][tab]
-        Cw = C.reshape(s, s, -1)[grid]
-        Cw *= T[1][tab][..., None]
-        Cw[..., m] += T[0][tab]
+        self._W, self._buf, self._coef = self._coef.weights(), None, None
 
     def _refresh_norms(self) -> None:
         if self._coef is None:
             np.einsum("ij,ij->i", self._W, self._W, out=self._n2)
             return
-        X, K, G0, beta, C = self._coef
-        w0 = np.einsum("ij,ij->i", self._W, self._W)
-        self._n2[:] = beta * beta * w0 + 2.0 * beta * np.einsum("ij,ji->i", C, G0) + np.einsum("ij,ij->i", C @ K, C)
+        self._n2[:] = self._coef.norms()
 
     # ------------------------------------------------------------------ growth
     def can_grow(self) -> bool:
@@ -408,8 +255,8 @@ class GSOM:
             coef = self._coef
             self._materialise()  # growth acts on the real weights
             self._set_nodes(grow_square_rows(self._W, s))
-            if coef is not None:
-                self._coef_start(coef[0], coef[1])
+            if coef is not None:  # the coef engine restarts over the same basis
+                self._coef = CoefEngine(self._W, coef.X, coef.K)
         self._e = e_new.ravel()
         return True
 
@@ -450,14 +297,12 @@ class GSOM:
             col.fill(-1)
             u = np.unique(idx)
             col[u] = np.arange(u.size)
-            self._coef_start(X[u], X[u] @ X[u].T)
+            self._coef = CoefEngine(self._W, X[u], X[u] @ X[u].T)
 
         self._materialise()
         if engine == "coef" and M <= D // 2:
             start_basis(np.arange(M))  # basis = all inputs; else blocks of upcoming draws
         if engine == "span":
-            from .gsom_span import SpanEngine
-
             self._span = SpanEngine(self._W, X, cfg.h_cutoff)
         self._e = np.zeros(self.n_nodes)  # e: zero vector of length N (Algorithm 1 inputs)
         log = {k: [] for k in ("n", "E", "d", "grew", "cap")}
@@ -484,9 +329,9 @@ class GSOM:
                 else:
                     if col[m] < 0:
                         start_basis(future[pos: pos + _BLOCK])
-                    self._coef_present(int(col[m]), R, T)
+                    self._coef.present(int(col[m]), R, T, self._step, self._dots)
                 since += 1
-                if since >= (_REFRESH if self._coef is None else max(_REFRESH, self._coef[0].shape[0])):
+                if since >= (_REFRESH if self._coef is None else max(_REFRESH, self._coef.X.shape[0])):
                     self._refresh_norms()
                     since = 0
             N = self.n_nodes

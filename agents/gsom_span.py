@@ -17,7 +17,7 @@ computed once per call):
 * line 9 on all nodes at once, a_j = κ·h_j: C_j ← (1-a_j)·C_j + a_j·e_m and
   P_j ← (1-a_j)·P_j + a_j·G[m, inputs], i.e. [C | P] ← [diag(1-a) | a]·[C | P; R_m]
   with R_m = [e_m | G[m, inputs]]: one (N × N+1)·(N+1 × K+M) matrix product;
-* growth applies :func:`agents.gsom.grow_square_rows` to the rows of [C | P].
+* growth applies :func:`agents.gsom_grid.grow_square_rows` to the rows of [C | P].
 
 One step then costs O(N²·(K + M)) whatever the dimension D, in about a dozen small numpy
 calls; the weights are formed once, W = C·b, when training ends.  Against the "coef"
@@ -39,6 +39,8 @@ import math
 
 import numpy as np
 
+from .gsom_grid import grow_square_rows
+
 __all__ = ["SpanEngine"]
 
 _TINY = 1e-300
@@ -55,7 +57,7 @@ class SpanEngine:
     X : array (M, D)
         The inputs of this training call.
     h_cutoff : float
-        Neighbourhood values below this count as 0 (:class:`agents.gsom.GSOMConfig`).
+        Neighbourhood values below this count as 0 (:class:`agents.gsom_config.GSOMConfig`).
     """
 
     def __init__(self, W0: np.ndarray, X: np.ndarray, h_cutoff: float):
@@ -158,8 +160,6 @@ class SpanEngine:
 
     def grow(self) -> None:
         """Square growth of the map (new column east, row south), applied to the rows of [C | P]."""
-        from .gsom import grow_square_rows
-
         self.Z = np.ascontiguousarray(grow_square_rows(self.Z, self.side))
         self._resize()
         self.refresh()

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .qlearning import ParallelQLambda, QLambdaConfig, _raise_if_diverged, _step_size
+from .qlearning_dense import ParallelQLambda, QLambdaConfig, _raise_if_diverged, _step_size
 
 __all__ = ["DeferredQLambda"]
 

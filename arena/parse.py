@@ -13,9 +13,9 @@ from typing import Any
 
 import numpy as np
 
-from . import geometry
-from .layout import (_NAME, _TOL, LAYOUT_FORMAT_VERSION, Box, Circle, Layout, LayoutError, Task,
-                     Walls)
+from .geometry import box_inside_rect, inside_rect, point_box_distance
+from .layout_types import (_NAME, _TOL, LAYOUT_FORMAT_VERSION, Box, Circle, Layout, LayoutError, Task,
+                           Walls)
 
 __all__ = ["Parser"]
 
@@ -178,7 +178,7 @@ class Parser:
         free_lo, free_hi = L.free_lo - _TOL, L.free_hi + _TOL
         size = f"{_fmt(L.width)} x {_fmt(L.height)}"
         for b in L.obstacles:
-            if not geometry.box_inside_rect(b.lo, b.hi, arena_lo, arena_hi):
+            if not box_inside_rect(b.lo, b.hi, arena_lo, arena_hi):
                 self.fail(f"obstacle {b.name!r} (x {_fmt(b.lo[0])}..{_fmt(b.hi[0])}, y {_fmt(b.lo[1])}..{_fmt(b.hi[1])}) "
                           f"is not inside the {size} arena")
         lo, hi = L.obstacle_lo, L.obstacle_hi
@@ -186,9 +186,9 @@ class Parser:
             for c in items:
                 p = np.asarray([c.center])
                 where = f"{kind} {c.name!r} centre ({_fmt(c.center[0])}, {_fmt(c.center[1])})"
-                if not geometry.inside_rect(p, arena_lo, arena_hi)[0]:
+                if not inside_rect(p, arena_lo, arena_hi)[0]:
                     self.fail(f"{where} is outside the {size} arena")
-                if not geometry.inside_rect(p, free_lo, free_hi)[0]:
+                if not inside_rect(p, free_lo, free_hi)[0]:
                     self.fail(f"{where} lies inside the border wall")
                 if not len(L.obstacles):
                     continue
@@ -197,7 +197,7 @@ class Parser:
                     if hit.any():
                         self.fail(f"obstacle {L.obstacles[int(np.argmax(hit))].name!r} overlaps the centre of stimulus {c.name!r}")
                 else:
-                    hit = geometry.point_box_distance(p, lo, hi)[0] < c.radius - _TOL
+                    hit = point_box_distance(p, lo, hi)[0] < c.radius - _TOL
                     if hit.any():
                         self.fail(f"obstacle {L.obstacles[int(np.argmax(hit))].name!r} overlaps goal {c.name!r}")
 

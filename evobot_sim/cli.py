@@ -12,8 +12,8 @@ import argparse
 import importlib
 import sys
 
-from . import __version__
-from .errors import input_errors
+from evobot_sim import __version__
+from evobot_sim.errors import input_errors
 
 COMMAND_MODULES = [
     "evobot_sim.commands.demo",

@@ -18,8 +18,8 @@ def input_errors() -> tuple[type[BaseException], ...]:
     for mod, name in (
         ("agents.knowledge_base", "KnowledgeBaseError"),
         ("arena.layout", "LayoutError"),
-        ("evobot_sim.robot", "RobotModelError"),
-        ("evobot_sim.calibration", "CalibrationError"),
+        ("evobot_sim.robot.model", "RobotModelError"),
+        ("evobot_sim.robot.params", "CalibrationError"),
     ):
         try:
             module = __import__(mod, fromlist=[name])

@@ -40,8 +40,8 @@ def _plane_client(timing=None) -> Iterator[int]:
 
 @pytest.fixture(scope="session")
 def model():
-    """The packaged EvoBot :class:`~evobot_sim.robot.RobotModel`."""
-    from evobot_sim.robot import RobotModel
+    """The packaged EvoBot :class:`~evobot_sim.robot.model.RobotModel`."""
+    from evobot_sim.robot.model import RobotModel
 
     return RobotModel.load()
 
@@ -60,7 +60,7 @@ def make_robot(model, plane_client):
     PyBullet's defaults); ``settle`` runs one held control step so the robot rests on
     the floor.  Every client made is disconnected at teardown.
     """
-    from evobot_sim.drive import ControlTiming, run_control_step
+    from evobot_sim.robot.drive import ControlTiming, run_control_step
 
     with contextlib.ExitStack() as stack:
         def make(pose=(0.0, 0.0, 0.0), timing=DEFAULT_TIMING, settle: bool = True):

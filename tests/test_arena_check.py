@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from arena.layout import load_layout
-from evobot_sim.arena_check import close_share, read_pose, robot_layouts, write_arena_report
+from evobot_sim.studies.arena_check import close_share, read_pose, robot_layouts, write_arena_report
 from evobot_sim.cli import main
-from evobot_sim.world import World
+from evobot_sim.robot.world import World
 
 N = 1500
 

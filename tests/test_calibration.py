@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from evobot_sim.calibration import (COLUMNS, PULSES_PER_MM, CalibrationError, calibrate, read_log,
-                                    read_logdir)
+from evobot_sim.calibration.fits import calibrate
+from evobot_sim.calibration.logs import COLUMNS, PULSES_PER_MM, CalibrationError, read_log, read_logdir
 from evobot_sim.cli import main
-from evobot_sim.localization import LocalizationNoise, dead_reckon, wrap_angle
-from evobot_sim.localization_profiles import EvoBotEstimator, make_estimator
-from evobot_sim.params import default_params_path, load_params
-from evobot_sim.sensors import MAX_RANGE_M, IRModel, to_firmware_mm
+from evobot_sim.robot.localization import LocalizationNoise, dead_reckon, wrap_angle
+from evobot_sim.robot.localization_profiles import EvoBotEstimator, make_estimator
+from evobot_sim.robot.params import default_params_path, load_params
+from evobot_sim.robot.sensors import MAX_RANGE_M, IRModel, to_firmware_mm
 
 
 def _real_logs() -> Path | None:
@@ -202,7 +202,7 @@ TOLERANCES = {"IR sigma_x at rest (pooled)": 0.10, "encoder track-speed sigma": 
 
 @needs_real
 def test_simulator_matches_the_real_statistics():
-    from evobot_sim.validation import sim_statistics
+    from evobot_sim.calibration.validation import sim_statistics
 
     all_rows = sim_statistics(load_params().document)
     rows = {r["quantity"]: r for r in all_rows}
@@ -221,7 +221,7 @@ def test_simulator_matches_the_real_statistics():
 # ------------------------------------------------------------------ localisation profiles
 def _kinematic_drive(steps: int, seed: int, b: float = 0.098):
     """True travel and poses of random actions (ideal kinematics, no physics)."""
-    from evobot_sim.drive import TRACK_SPEEDS_MM_S
+    from evobot_sim.robot.drive import TRACK_SPEEDS_MM_S
 
     rng = np.random.default_rng(seed)
     speeds = np.array(list(TRACK_SPEEDS_MM_S.values())) / 1000.0

@@ -8,7 +8,7 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from evobot_sim.drive import (TRACK_SPEEDS_MM_S, Action, ControlTiming, body_twist,
+from evobot_sim.robot.drive import (TRACK_SPEEDS_MM_S, Action, ControlTiming, body_twist,
                               run_control_step, wheel_speeds)
 from evobot_sim.errors import InputError
 
@@ -119,7 +119,7 @@ def test_random_driving_is_stable_and_deterministic(model, plane_client):
 
 def test_cached_wheel_targets_are_the_direct_conversion(model, robot):
     # command_tracks converts each (command, radius) once (speed, issue 4)
-    from evobot_sim.drive import HOLD_MM_S, _wheel_targets, command_tracks
+    from evobot_sim.robot.drive import HOLD_MM_S, _wheel_targets, command_tracks
 
     for speeds in [*TRACK_SPEEDS_MM_S.values(), HOLD_MM_S, (33.3, -71.7)]:
         for r in (model.wheel_radius, 0.031):

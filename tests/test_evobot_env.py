@@ -15,10 +15,10 @@ from gymnasium.utils.env_checker import check_env
 
 import evobot_sim  # noqa: F401  registers the envs
 from evobot_sim.cli import main
-from evobot_sim.drive import Action
+from evobot_sim.robot.drive import Action
 from evobot_sim.envs.evobot import EvoBotEnv
 from evobot_sim.errors import InputError
-from evobot_sim.gating import CLOSE_RANGE_M
+from evobot_sim.robot.gating import CLOSE_RANGE_M
 
 S, CL, CR, SL, SR = (Action.STRAIGHT, Action.CURVE_LEFT, Action.CURVE_RIGHT,
                      Action.SPIN_LEFT, Action.SPIN_RIGHT)
@@ -302,7 +302,7 @@ class _PlainEvoBotEnv(EvoBotEnv):
 
     def _plain_sense(self, pose):
         from arena.geometry import in_circles
-        from evobot_sim.gating import safe_mask
+        from evobot_sim.robot.gating import safe_mask
 
         r = self.world.ir.read(self.np_random)
         self._p_ranges, self._p_detected = r.ranges, r.detected
@@ -327,7 +327,7 @@ class _PlainEvoBotEnv(EvoBotEnv):
                    "time_s": self._steps * self.timing.control_dt}
 
     def plain_reset(self, seed, options=None):
-        from evobot_sim.localization import PoseEstimator
+        from evobot_sim.robot.localization import PoseEstimator
 
         gym.Env.reset(self, seed=seed)
         w = self.world
@@ -341,7 +341,7 @@ class _PlainEvoBotEnv(EvoBotEnv):
             self._est = PoseEstimator(w.model.track_width, self.timing.control_dt, self.np_random, self.noise,
                                       x0=pose)
         else:
-            from evobot_sim.localization_profiles import make_estimator
+            from evobot_sim.robot.localization_profiles import make_estimator
 
             self._est = make_estimator(self.localization_profile, w.model.track_width, self.timing.control_dt,
                                        self.np_random, x0=pose)
@@ -352,8 +352,8 @@ class _PlainEvoBotEnv(EvoBotEnv):
         return self._plain_out(np.zeros(n), np.zeros(n, dtype=bool), False)
 
     def plain_step(self, a):
-        from evobot_sim.drive import run_control_step
-        from evobot_sim.gating import CLOSE_PENALTY
+        from evobot_sim.robot.drive import run_control_step
+        from evobot_sim.robot.gating import CLOSE_PENALTY
 
         held = not self._p_mask[a]
         w = self.world

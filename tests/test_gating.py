@@ -11,9 +11,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from evobot_sim.drive import Action, ControlTiming, run_control_step
-from evobot_sim.gating import CLOSE_RANGE_M, SAFE_ACTIONS, gate, is_close, safe_mask
-from evobot_sim.sensors import MAX_RANGE_M, IRSensors
+from evobot_sim.robot.drive import Action, ControlTiming, run_control_step
+from evobot_sim.robot.gating import CLOSE_RANGE_M, SAFE_ACTIONS, gate, is_close, safe_mask
+from evobot_sim.robot.sensors import MAX_RANGE_M, IRSensors
 
 S, CL, CR, SL, SR = (Action.STRAIGHT, Action.CURVE_LEFT, Action.CURVE_RIGHT,
                      Action.SPIN_LEFT, Action.SPIN_RIGHT)

@@ -1,4 +1,4 @@
-"""Issue 6: the paper's "mean" new-error rule vs the authors' "zero" rule (evobot_sim.experiments.gsom_rules).
+"""Issue 6: the paper's "mean" new-error rule vs the authors' "zero" rule (evobot_sim.paper2d.gsom_rules).
 
 Every test would fail if a control were silently the same as another: the rules must
 give different maps where the theory says they must, the cap must bind, the task-1
@@ -17,7 +17,7 @@ from agents.gsom import GSOMConfig
 from agents.knowledge_base import KnowledgeBase
 from agents.similarity import cosine_to_rows
 from evobot_sim.errors import InputError
-from evobot_sim.experiments.gsom_rules import (
+from evobot_sim.paper2d.gsom_rules import (
     GSOMRulesConfig,
     fig_gsom_rules,
     store_batch,

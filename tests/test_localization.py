@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from evobot_sim.drive import ControlTiming, run_control_step
-from evobot_sim.localization import (LocalizationNoise, PoseEKF, PoseEstimator, dead_reckon,
+from evobot_sim.robot.drive import ControlTiming, run_control_step
+from evobot_sim.robot.localization import (LocalizationNoise, PoseEKF, PoseEstimator, dead_reckon,
                                      wrap_angle)
 
 TIMING = ControlTiming()
@@ -157,7 +157,7 @@ def test_without_position_fixes_the_position_drifts(model, drive):
 
 from filterpy.kalman import ExtendedKalmanFilter  # noqa: E402
 
-from evobot_sim.localization_profiles import EvoBotEKF, EvoBotEstimator, make_estimator  # noqa: E402
+from evobot_sim.robot.localization_profiles import EvoBotEKF, EvoBotEstimator, make_estimator  # noqa: E402
 
 
 class _RefPoseEKF(ExtendedKalmanFilter):

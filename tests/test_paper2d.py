@@ -6,7 +6,7 @@ from dataclasses import replace
 import pytest
 
 from evobot_sim.cli import main
-from evobot_sim.experiments.paper2d import Paper2DConfig, discover_tasks, run_paper2d
+from evobot_sim.paper2d.study import Paper2DConfig, discover_tasks, run_paper2d
 
 TINY = replace(Paper2DConfig(), runs=2, episodes=3, runs_per_job=1, max_steps=150, eval_starts=10, eval_horizon=30,
                explore_walkers=20, explore_steps=400)
@@ -44,7 +44,7 @@ def test_report_files_and_summary(two_workers):
 
 def test_a_finished_study_resumes_from_its_cached_jobs(two_workers, monkeypatch):
     out, s = two_workers
-    import evobot_sim.experiments.runner as runner
+    import evobot_sim.runner as runner
 
     def boom(job):
         raise AssertionError("job recomputed")

@@ -17,11 +17,11 @@ import pytest
 from agents.exploration import SOMAdvice, ZeroTieSOMAdvice
 from agents.gsom import GSOMConfig
 from evobot_sim.cli import main
-from evobot_sim.experiments.controls2d import VARIANTS, ControlsConfig, run_controls
-from evobot_sim.experiments.paper2d import (STRATEGIES, Paper2DConfig, _RandomMap, discover_tasks, merge_results,
+from evobot_sim.paper2d.controls import VARIANTS, ControlsConfig, run_controls
+from evobot_sim.paper2d.study import (STRATEGIES, Paper2DConfig, _RandomMap, discover_tasks, merge_results,
                                             sequence_jobs)
-from evobot_sim.experiments.report2d import on_step_grid
-from evobot_sim.experiments.runner import run_jobs
+from evobot_sim.paper2d.report import on_step_grid
+from evobot_sim.runner import run_jobs
 
 # a short GSOM training (100 passes, not 1000) keeps the 4 SOM sequences fast; nothing here depends on it
 TINY = replace(Paper2DConfig(), runs=2, runs_per_job=2, episodes=3, max_steps=60, eval_starts=5, eval_horizon=20,

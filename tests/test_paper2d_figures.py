@@ -7,10 +7,10 @@ from dataclasses import replace
 import pytest
 
 from evobot_sim.cli import main
-from evobot_sim.experiments import figures2d
-from evobot_sim.experiments.paper2d import Paper2DConfig
-from evobot_sim.experiments.ppr2d import PPRConfig, fig_ppr
-from evobot_sim.experiments.storage2d import ScalingConfig, fig_scaling
+from evobot_sim.paper2d import figures as figures2d
+from evobot_sim.paper2d.study import Paper2DConfig
+from evobot_sim.paper2d.ppr import PPRConfig, fig_ppr
+from evobot_sim.paper2d.storage import ScalingConfig, fig_scaling
 
 TINY = replace(Paper2DConfig(), runs=2, runs_per_job=2, episodes=2, max_steps=60, eval_starts=5, eval_horizon=20,
                order="paper")
@@ -80,7 +80,7 @@ def test_ppr(out):
 
 
 def test_ppr_with_greedy_control(out):
-    from evobot_sim.experiments.ppr2d import PPR_STRATEGIES
+    from evobot_sim.paper2d.ppr import PPR_STRATEGIES
 
     s = fig_ppr(PPRConfig(study=TINY, source_episodes=2, strategies=PPR_STRATEGIES), out, workers=2, progress=False)
     r = check_files(out, "ppr", s)

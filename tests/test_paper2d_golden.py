@@ -1,6 +1,6 @@
 """Regression tests: small seeded runs of the 2D study must reproduce the golden CSVs in tests/golden/.
 
-What is pinned (``evobot_sim.experiments.goldens``): the sequential study (both strategies,
+What is pinned (``evobot_sim.goldens``): the sequential study (both strategies,
 5 tasks, 2 runs x 4 episodes), figure 5's pipeline (sources, then PPR / SOM advice /
 ε-greedy on task 5), figure 6's node counts as tasks are added, and the robot study's
 pipeline at a tiny scale (exploration, knowledge base, T1 per strategy).
@@ -26,7 +26,7 @@ from pathlib import Path
 
 import pytest
 
-from evobot_sim.experiments import goldens
+from evobot_sim import goldens
 
 GOLDEN_DIR = Path(__file__).parent / "golden"
 

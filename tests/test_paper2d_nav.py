@@ -5,8 +5,8 @@ import pytest
 
 from agents.exploration import EpsilonGreedy
 from agents.features import FeatureSpec
-from evobot_sim.experiments.nav import EndMask, GoalNav
-from evobot_sim.world2d import KinematicWorld2D
+from evobot_sim.paper2d.nav import EndMask, GoalNav
+from evobot_sim.paper2d.world import KinematicWorld2D
 
 
 @pytest.mark.parametrize("layout", ["paper2d", "paper2d_obstacles"])

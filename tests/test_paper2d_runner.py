@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from evobot_sim.errors import InputError
-from evobot_sim.experiments.paper2d import Paper2DConfig, discover_tasks, sequence_jobs
-from evobot_sim.experiments.runner import job_key, run_jobs
+from evobot_sim.paper2d.study import Paper2DConfig, discover_tasks, sequence_jobs
+from evobot_sim.runner import job_key, run_jobs
 
 TINY = replace(Paper2DConfig(), runs=2, episodes=2, runs_per_job=1, max_steps=60, eval_starts=5, eval_horizon=20,
                order="paper", explore_steps=400)
@@ -67,7 +67,7 @@ def test_job_keys_follow_the_config(jobs):
 
 @pytest.mark.parametrize("workers", [1, 2])
 def test_episode_progress_reaches_every_job_unit_and_changes_nothing(jobs, serial, workers, monkeypatch):
-    from evobot_sim.experiments import runner
+    from evobot_sim import runner
 
     final = {}
 

@@ -26,8 +26,8 @@ from dataclasses import replace
 
 import pytest
 
-from evobot_sim.experiments.paper2d import Paper2DConfig
-from evobot_sim.experiments.ppr2d import PPRConfig, fig_ppr
+from evobot_sim.paper2d.study import Paper2DConfig
+from evobot_sim.paper2d.ppr import PPRConfig, fig_ppr
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,7 @@ import pybullet as p
 import pytest
 
 from evobot_sim.errors import input_errors
-from evobot_sim.robot import (LEFT_WHEEL_JOINT, RIGHT_WHEEL_JOINT, SENSOR_LINKS, RobotModel,
+from evobot_sim.robot.model import (LEFT_WHEEL_JOINT, RIGHT_WHEEL_JOINT, SENSOR_LINKS, RobotModel,
                               RobotModelError, default_urdf_path, load_into)
 
 URDF_TEXT = default_urdf_path().read_text()
@@ -157,7 +157,7 @@ def test_non_driven_movable_joint_gets_its_motor_released(tmp_path, client):
     h = load_into(client, (0, 0, 0), m)
     caster = h.joints["caster_joint"]
     assert h.released_joints == (caster,)
-    from evobot_sim.drive import Action, ControlTiming, run_control_step
+    from evobot_sim.robot.drive import Action, ControlTiming, run_control_step
 
     run_control_step(h, ControlTiming(), Action.STRAIGHT)
     w = p.getJointState(h.body_id, caster, physicsClientId=client)[1]

@@ -9,7 +9,7 @@ import pytest
 from agents.features import FeatureSpec
 from agents.knowledge_base import KnowledgeBase
 from evobot_sim.cli import main
-from evobot_sim.experiments.robot_ablation import AblationConfig, run_ablation, windows
+from evobot_sim.studies.ablation import AblationConfig, run_ablation, windows
 
 TINY = AblationConfig(representations=("bins", "tiles"), arenas=("evobot_open",), runs=2, budgets_s=(5.0, 10.0),
                       explore_s=200.0, source_starts=2, source_horizon_s=5.0, arena_poses=300)

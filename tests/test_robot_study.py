@@ -9,7 +9,7 @@ import pytest
 from agents.features import FeatureSpec
 from agents.knowledge_base import KnowledgeBase, KnowledgeBaseError
 from evobot_sim.cli import main
-from evobot_sim.experiments.robot_study import STRATEGIES, RobotStudyConfig, _target_job, run_robot_study
+from evobot_sim.studies.robot_study import STRATEGIES, RobotStudyConfig, _target_job, run_robot_study
 
 TINY = replace(RobotStudyConfig(), explore_s=200.0, runs=1, run_s=15.0, physics="fast", targets=("T1", "T2"),
                source_starts=2, source_horizon_s=5.0, arena_poses=300)

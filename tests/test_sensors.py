@@ -8,7 +8,7 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from evobot_sim.sensors import (MAX_RANGE_M, NO_OBJECT_MM, IRModel, IRSensors, cast_rays,
+from evobot_sim.robot.sensors import (MAX_RANGE_M, NO_OBJECT_MM, IRModel, IRSensors, cast_rays,
                                 to_firmware_mm)
 
 IR = IRModel()
@@ -203,7 +203,7 @@ def test_read_lists_equals_read_bit_for_bit(world):
 
 
 def test_one_query_pose_and_frame_equal_the_separate_calls(make_robot):
-    from evobot_sim.drive import apply_action
+    from evobot_sim.robot.drive import apply_action
 
     h = make_robot((0.3, 0.2, 2.9))
     apply_action(h, 1)  # curving: the base tilts a little, the wheels turn

@@ -9,19 +9,19 @@ import numpy as np
 import pytest
 
 from evobot_sim.cli import main
-from evobot_sim.drive import N_ACTIONS, Action
+from evobot_sim.robot.drive import N_ACTIONS, Action
 from evobot_sim.errors import InputError
-from evobot_sim.experiments.runner import Job, _save, job_key
-from evobot_sim.experiments.source_check import (
+from evobot_sim.runner import Job, _save, job_key
+from evobot_sim.studies.source_check import (
     _bootstrap_diff,
     lines,
     source_policy_check,
     verdict,
     weights_from_file,
-    weights_from_study,
     wilson,
     write_source_report,
 )
+from evobot_sim.studies.study_folder import weights_from_study
 
 F = 803  # the paper's features (FeatureSpec.paper_robot)
 KW = dict(n_starts=2, horizon_s=4.0, seed=5, env_kwargs={"physics": "fast"})
@@ -148,7 +148,7 @@ def test_env_kwargs_reach_the_env():
 
 
 def test_weights_are_found_in_a_study_folder(tmp_path):
-    from evobot_sim.experiments.robot_study import RobotStudyConfig, _explore_job
+    from evobot_sim.studies.robot_study import RobotStudyConfig, _explore_job
 
     cfg = RobotStudyConfig(explore_s=10.0, physics="fast")
     W = np.random.default_rng(0).random((2, N_ACTIONS * F))

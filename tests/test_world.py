@@ -1,4 +1,4 @@
-"""evobot_sim/world.py and arena/evobot*.toml: the PyBullet arena, resets, start poses, profiles."""
+"""evobot_sim/robot/world.py and arena/evobot*.toml: the PyBullet arena, resets, start poses, profiles."""
 
 from __future__ import annotations
 
@@ -11,10 +11,10 @@ import pytest
 
 from arena import geometry
 from arena.layout import LayoutError, load_layout
-from evobot_sim.drive import ControlTiming
+from evobot_sim.robot.drive import ControlTiming
 from evobot_sim.errors import InputError
-from evobot_sim.gating import CLOSE_RANGE_M
-from evobot_sim.world import PHYSICS_PROFILES, World
+from evobot_sim.robot.gating import CLOSE_RANGE_M
+from evobot_sim.robot.world import PHYSICS_PROFILES, World
 
 
 ARENA_TEXT = (Path(__file__).resolve().parents[1] / "arena" / "evobot.toml").read_text()

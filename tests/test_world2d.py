@@ -1,4 +1,4 @@
-"""evobot_sim/world2d.py: moves, bumps, bounds, env bits, rewards, batched evaluation."""
+"""evobot_sim/paper2d/world.py: moves, bumps, bounds, env bits, rewards, batched evaluation."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from agents.features import FeatureSpec
-from evobot_sim.world2d import ACTION_NAMES, KinematicWorld2D
+from evobot_sim.paper2d.world import ACTION_NAMES, KinematicWorld2D
 
 SPEC = FeatureSpec.paper_2d(size=30, bins=100)
 PAT = {f"task{i + 1}": p for i, p in enumerate(np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1], [1, 0, 0, 1]], float))}

@@ -18,8 +18,8 @@ from dataclasses import replace
 
 from agents.features import ROBOT_REPRESENTATIONS
 
-from ..errors import InputError
-from ..experiments.robot_study import STRATEGIES
+from evobot_sim.errors import InputError
+from evobot_sim.studies.robot_study import STRATEGIES
 
 FULL = dict(targets=("T1", "T2", "T3"), budgets_s=(300.0, 1800.0))
 
@@ -47,7 +47,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ..experiments.robot_ablation import AblationConfig, run_ablation
+    from evobot_sim.studies.ablation import AblationConfig, run_ablation
 
     if args.workers < 1:
         raise InputError(f"--workers must be >= 1, got {args.workers}")

@@ -1,7 +1,7 @@
 """``evobot-sim bench env``: the full EvoBot env step against the raw physics loop; video.
 
 Physics (issue 4's targets: env >= 0.95x the raw rate, >= 120x real time per core at
-240 Hz).  In one process, on the same :class:`evobot_sim.world.World` (the same arena,
+240 Hz).  In one process, on the same :class:`evobot_sim.robot.world.World` (the same arena,
 robot and solver settings), blocks of ``--steps`` control steps alternate:
 
 * **env**: ``EvoBotEnv.step`` with seeded random actions -- gating, 80 physics steps,
@@ -98,7 +98,7 @@ def _env_block(env, actions) -> tuple[float, list]:
 def _raw_block(world, start, commands) -> float:
     import pybullet as p
 
-    from evobot_sim.drive import apply_action, hold
+    from evobot_sim.robot.drive import apply_action, hold
 
     world.place_robot(start)
     h, cid, n = world.robot, world.client_id, world.timing.steps_per_control
@@ -225,7 +225,7 @@ def _representations(arena: str, physics: str, reps: list[str], steps: int, repe
 
     from agents.qlearning import make_learner
     from evobot_sim.envs.evobot import EvoBotEnv
-    from evobot_sim.experiments.robot_study import RobotStudyConfig
+    from evobot_sim.studies.robot_study import RobotStudyConfig
 
     reps = ["bins"] + [r for r in dict.fromkeys(reps) if r != "bins"]
     envs = {r: EvoBotEnv(arena, task=None, terminate_on_goal=False, max_episode_steps=10**9, physics=physics,
@@ -274,7 +274,7 @@ def _print_representations(res: dict) -> None:
 def run(args) -> int:
     if args.steps < 1 or args.repeat < 1 or args.frames < 0:
         raise InputError("--steps and --repeat must be positive, --frames non-negative")
-    from evobot_sim.world import resolve_layout
+    from evobot_sim.robot.world import resolve_layout
 
     global _now
     _now = _CLOCKS[args.clock]

@@ -3,11 +3,11 @@
 Reads every ``*.csv`` sensor log in LOGDIR (NEW 2015 and OLD 2014 firmware formats,
 detected per file; a ``README.md`` there supplies the source commits), fits IR noise at
 rest, encoder and optical-flow speed noise, the flow's scale error, IMU yaw noise and
-drift and the sample period (methods: :mod:`evobot_sim.calibration`), and writes the
+drift and the sample period (methods: :mod:`evobot_sim.calibration.logs`), and writes the
 parameters file the simulator loads (default: the packaged
 ``evobot_sim/params/evobot.json``) atomically: on any failure the existing file is
 left as it was.  ``--report DIR`` also writes ``validation.md``, ``validation.csv`` and
-``validation.png`` (real statistic beside the simulator's, :mod:`evobot_sim.validation`).
+``validation.png`` (real statistic beside the simulator's, :mod:`evobot_sim.calibration.validation`).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import json
 import sys
 from pathlib import Path
 
-from ..errors import InputError
+from evobot_sim.errors import InputError
 
 
 def register(sub) -> None:
@@ -38,8 +38,8 @@ def register(sub) -> None:
 def run(args) -> int:
     from agents.atomic_io import atomic_write_json
 
-    from ..calibration import calibrate
-    from ..params import default_params_path, validate
+    from evobot_sim.calibration.fits import calibrate
+    from evobot_sim.robot.params import default_params_path, validate
 
     if not 0 < args.control_dt <= 10:
         raise InputError(f"--control-dt must lie in (0, 10] s, got {args.control_dt}")
@@ -50,8 +50,8 @@ def run(args) -> int:
     validate(doc, out)  # never write a file the simulator would refuse
     report = []
     if args.report:  # everything is computed before anything is written
-        from ..localization_profiles import drift_table
-        from ..validation import write_report
+        from evobot_sim.robot.localization_profiles import drift_table
+        from evobot_sim.calibration.validation import write_report
 
         drift = drift_table(args.drift_seconds, tuple(range(args.drift_seeds))) if args.drift_seconds else None
     atomic_write_json(out, doc)

@@ -4,11 +4,11 @@
     the share of collision-free poses whose IR reading is "close" (<= 0.30 m: reward
     -100, non-safe actions gated) for every layout given (default: every robot layout
     shipped in arena/, i.e. evobot and evobot_open); with ``--out``: a close-share map
-    (PNG), its cells (CSV) and a JSON summary (:mod:`evobot_sim.arena_check`).
+    (PNG), its cells (CSV) and a JSON summary (:mod:`evobot_sim.studies.arena_check`).
 ``source-check (--weights FILE.npz | --study-dir DIR) [--starts N] [--horizon-s S] ...``
     each source task's frozen greedy policy against random weights from the same random
     starts: goal-reach rate, mean return, steps to goal, and whether the stored policy
-    beats random (:mod:`evobot_sim.experiments.source_check`).  ``--weights``: an .npz
+    beats random (:mod:`evobot_sim.studies.source_check`).  ``--weights``: an .npz
     with ``weights`` (T, A*F) and ``names`` (T,) (optional ``arena``); ``--study-dir``: a
     finished ``evobot-sim study``/``demo`` folder (its summary.json and the exploration
     job's cached weights).
@@ -20,7 +20,7 @@ import argparse
 import json
 import sys
 
-from ..errors import InputError
+from evobot_sim.errors import InputError
 
 
 def register(sub) -> None:
@@ -59,7 +59,7 @@ def register(sub) -> None:
 
 
 def run_arena(args) -> int:
-    from ..arena_check import close_share, robot_layouts, write_arena_report
+    from evobot_sim.studies.arena_check import close_share, robot_layouts, write_arena_report
 
     if args.poses < 1:
         raise InputError(f"--poses must be >= 1, got {args.poses}")
@@ -82,13 +82,13 @@ def run_arena(args) -> int:
 
 
 def run_source(args) -> int:
-    from ..experiments.source_check import (
+    from evobot_sim.studies.source_check import (
         lines,
         source_policy_check,
         weights_from_file,
-        weights_from_study,
         write_source_report,
     )
+    from evobot_sim.studies.study_folder import weights_from_study
 
     if args.workers < 1:
         raise InputError(f"--workers must be >= 1, got {args.workers}")

@@ -25,9 +25,9 @@ from dataclasses import replace
 
 from agents.features import ROBOT_REPRESENTATIONS
 
-from ..errors import InputError
-from ..experiments import source_check
-from ..experiments.robot_study import DEFAULT_STRATEGIES, STRATEGIES
+from evobot_sim.errors import InputError
+from evobot_sim.studies import source_check
+from evobot_sim.studies.robot_study import DEFAULT_STRATEGIES, STRATEGIES
 
 DEMO = dict(explore_s=1800.0, runs=4, run_s=300.0, physics="fast", source_starts=10, arena_poses=2000)
 
@@ -69,7 +69,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ..experiments.robot_study import RobotStudyConfig, run_robot_study
+    from evobot_sim.studies.robot_study import RobotStudyConfig, run_robot_study
 
     if args.workers < 1:
         raise InputError(f"--workers must be >= 1, got {args.workers}")

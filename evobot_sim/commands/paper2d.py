@@ -25,7 +25,7 @@ import json
 import sys
 from dataclasses import replace
 
-from ..errors import InputError
+from evobot_sim.errors import InputError
 
 #: small (default) and paper-scale overrides of Paper2DConfig, per learning figure
 SMALL = {
@@ -100,7 +100,7 @@ def register(sub) -> None:
 
 
 def _study(args):
-    from ..experiments.paper2d import Paper2DConfig
+    from evobot_sim.paper2d.study import Paper2DConfig
 
     scale = (FULL if args.full else SMALL)[args.figure]
     over = {k: v for k, v in (("episodes", args.episodes), ("runs", args.runs), ("max_steps", args.max_steps))
@@ -133,11 +133,11 @@ def run(args) -> int:
     common = dict(workers=args.workers, backend=args.backend, progress=not args.no_progress)
     fig = args.figure
     if fig == "growth":
-        from ..experiments.storage2d import GrowthConfig, fig_growth
+        from evobot_sim.paper2d.storage import GrowthConfig, fig_growth
 
         summary = fig_growth(GrowthConfig(n_max=10_000 if args.full else 400), out)
     elif fig == "scaling":
-        from ..experiments.storage2d import ScalingConfig, fig_scaling
+        from evobot_sim.paper2d.storage import ScalingConfig, fig_scaling
 
         kw = dict(SCALING[args.full], seed=args.seed)
         if args.tasks is not None:
@@ -148,25 +148,25 @@ def run(args) -> int:
             kw["thresholds"] = tuple(args.thresholds)
         summary = fig_scaling(ScalingConfig(**kw), out, **common)
     elif fig == "ppr":
-        from ..experiments.ppr2d import PPR_STRATEGIES, PPRConfig, fig_ppr
+        from evobot_sim.paper2d.ppr import PPR_STRATEGIES, PPRConfig, fig_ppr
 
         n_src = args.source_episodes or PPR_SOURCE_EPISODES[args.full]
         if n_src < 1:
             raise InputError(f"--source-episodes must be >= 1, got {n_src}")
         summary = fig_ppr(PPRConfig(study=_study(args), source_episodes=n_src, strategies=PPR_STRATEGIES), out, **common)
     elif fig == "controls":
-        from ..experiments.controls2d import ControlsConfig, run_controls
+        from evobot_sim.paper2d.controls import ControlsConfig, run_controls
 
         summary = run_controls(ControlsConfig(study=_study(args)), out, **common)
     elif fig == "gsom-rules":
-        from ..experiments.gsom_rules import GSOMRulesConfig, fig_gsom_rules
+        from evobot_sim.paper2d.gsom_rules import GSOMRulesConfig, fig_gsom_rules
 
         kw = {} if args.full else dict(seeds=3, long_seeds=1, long_tasks=20)
         kw.update({k: v for k, v in (("seeds", args.seeds), ("long_seeds", args.long_seeds),
                                      ("long_tasks", args.long_tasks), ("max_nodes", args.max_nodes)) if v is not None})
         summary = fig_gsom_rules(GSOMRulesConfig(seed=args.seed, **kw), out, **common)  # bad values: InputError
     else:
-        from ..experiments import figures2d
+        from evobot_sim.paper2d import figures as figures2d
 
         fn = {"som-map": figures2d.fig_som_map, "returns": figures2d.fig_returns, "advice": figures2d.fig_advice,
               "sweep": figures2d.fig_sweep}[fig]
@@ -180,6 +180,6 @@ def run(args) -> int:
 
 
 def run_goldens(args) -> int:
-    from ..experiments.goldens import regenerate
+    from evobot_sim.goldens import regenerate
 
     return regenerate(args.dir)

@@ -21,7 +21,7 @@ import json
 import time
 from pathlib import Path
 
-from ..errors import InputError
+from evobot_sim.errors import InputError
 
 
 def register(subparsers) -> None:
@@ -66,8 +66,8 @@ def run(args) -> int:
     policy = _load_policy(args.policy) if args.policy else None
     from agents.atomic_io import atomic_write_bytes
 
-    from ..envs.evobot import EvoBotEnv
-    from ..render import Mp4Writer, encode_png
+    from evobot_sim.envs.evobot import EvoBotEnv
+    from evobot_sim.render import Mp4Writer, encode_png
 
     env = EvoBotEnv(args.arena, task=args.task, physics=args.physics, render_mode="rgb_array",
                     render_size=(args.width, args.height), max_episode_steps=max(args.steps, 1))

@@ -1,14 +1,14 @@
 """``evobot_sim/EvoBot-v0``: the EvoBot in its PyBullet arena as a gymnasium env (Section 4.2).
 
-The env owns the PyBullet client (:class:`evobot_sim.world.World`: connect, reset by
+The env owns the PyBullet client (:class:`evobot_sim.robot.world.World`: connect, reset by
 restoring a saved state, step, render); the *tasks* supply the goal test and the reward
 (here: goal points of the layout, ``S1``-``S3`` and ``T1``-``T3`` in ``arena/evobot.toml``).
 
 One step (one control step, 1/3 s: 80 physics steps at 240 Hz)
-    1. gating (paper, :mod:`evobot_sim.gating`): if the IR reading of the current state
+    1. gating (paper, :mod:`evobot_sim.robot.gating`): if the IR reading of the current state
        s has any range <= 0.30 m and the action is not in the safe set, the robot is
        *held* (zero track speeds) for this step;
-    2. physics; the wheel encoders' travel drives the EKF (:mod:`evobot_sim.localization`),
+    2. physics; the wheel encoders' travel drives the EKF (:mod:`evobot_sim.robot.localization`),
        corrected by the heading (every step) and the position fix (1 Hz);
     3. the IR sensors are read at the new state s' (noise from ``self.np_random``);
     4. rewards, per task, of the state reached s': +100 if the robot is within the goal's
@@ -70,11 +70,11 @@ from gymnasium import spaces
 from agents.features import ROBOT_REPRESENTATIONS, FeatureSpec
 from arena.layout import Layout
 
-from ..drive import N_ACTIONS, ControlTiming
-from ..errors import InputError
-from ..gating import CLOSE_PENALTY, CLOSE_RANGE_M, safe_mask
-from ..localization import LocalizationNoise, PoseEstimator
-from ..world import World, resolve_layout
+from evobot_sim.robot.drive import N_ACTIONS, ControlTiming
+from evobot_sim.errors import InputError
+from evobot_sim.robot.gating import CLOSE_PENALTY, CLOSE_RANGE_M, safe_mask
+from evobot_sim.robot.localization import LocalizationNoise, PoseEstimator
+from evobot_sim.robot.world import World, resolve_layout
 
 __all__ = ["EvoBotEnv", "GOAL_REWARD", "STEP_REWARD"]
 
@@ -101,13 +101,13 @@ class EvoBotEnv(gym.Env):
     goal_source : {"estimate", "true"}
         Pose used for the goal test and the environment bits.
     physics : {"default", "fast"}
-        Solver profile of :class:`evobot_sim.world.World`.
+        Solver profile of :class:`evobot_sim.robot.world.World`.
     physics_hz, control_hz : float
         Rates (240 Hz, 3 Hz); the ratio must be an integer.
     localization : LocalizationNoise, optional
-        EKF sensor noise (default: :class:`evobot_sim.localization.LocalizationNoise`).
+        EKF sensor noise (default: :class:`evobot_sim.robot.localization.LocalizationNoise`).
     localization_profile : {None, "tracked", "evobot"}
-        A fitted localisation profile of :mod:`evobot_sim.localization_profiles` instead:
+        A fitted localisation profile of :mod:`evobot_sim.robot.localization_profiles` instead:
         "tracked" (the 3-state EKF with position fixes, fitted noise) or "evobot" (the real
         sensor set — encoders, optical flow, IMU yaw — no absolute fix, so drift is real).
     representation : {"bins", "tiles", "tabular"}
@@ -285,7 +285,7 @@ class EvoBotEnv(gym.Env):
             self._est = PoseEstimator(self.world.model.track_width, self.timing.control_dt,
                                       self.np_random, self.noise, x0=pose)
         else:
-            from ..localization_profiles import make_estimator
+            from evobot_sim.robot.localization_profiles import make_estimator
 
             self._est = make_estimator(self.localization_profile, self.world.model.track_width,
                                        self.timing.control_dt, self.np_random, x0=pose)
@@ -331,7 +331,7 @@ class EvoBotEnv(gym.Env):
 
     def overlay(self, text: str = ""):
         """The :class:`evobot_sim.render.Overlay` of the current state."""
-        from ..render import Overlay
+        from evobot_sim.render import Overlay
 
         starts, dirs = self.world.ir.rays_world()
         ir = self.world.ir.model
@@ -343,7 +343,7 @@ class EvoBotEnv(gym.Env):
         """An RGB top-view frame with overlays (``render_mode="rgb_array"``), else ``None``."""
         if self.render_mode is None:
             return None
-        from ..render import TopView
+        from evobot_sim.render import TopView
 
         if self._view is None:
             self._view = TopView(self.layout, *self.render_size)

@@ -1,6 +1,6 @@
 """``evobot_sim/PaperNav-v0``: the paper's 2D navigation task as a gymnasium env (Section 4.1).
 
-A single agent in :class:`evobot_sim.world2d.KinematicWorld2D`.  The observation is the
+A single agent in :class:`evobot_sim.paper2d.world.KinematicWorld2D`.  The observation is the
 sensed state (x, y); the 9 actions and the rewards (+100 goal and the episode ends, −100
 bump, −10 otherwise) are the world's.  Each episode starts at a random free position
 drawn from ``self.np_random``, so ``reset(seed=...)`` makes a run reproducible.
@@ -29,7 +29,7 @@ from gymnasium import spaces
 from agents.features import FeatureSpec
 from arena.layout import Layout
 
-from ..world2d import KinematicWorld2D
+from evobot_sim.paper2d.world import KinematicWorld2D
 
 __all__ = ["PaperNavEnv"]
 
@@ -54,7 +54,7 @@ class PaperNavEnv(gym.Env):
     bins : int
         Bins per state dimension (paper: 100; the authors' code: 30).
     match : {"contains", "exact"}
-        Goal test (see :mod:`evobot_sim.world2d`).
+        Goal test (see :mod:`evobot_sim.paper2d.world`).
     render_mode : None
         No rendering yet.
     """

@@ -1,0 +1,90 @@
+"""What every study writes: 95 % intervals, package versions, CSVs of exactly what is plotted, figures, summaries.
+
+Shared by the 2D study (:mod:`evobot_sim.paper2d`) and the robot studies
+(:mod:`evobot_sim.studies`); every file goes through :mod:`agents.atomic_io`.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import platform
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from agents.atomic_io import atomic_write_json, atomic_write_text
+from evobot_sim import plots
+
+__all__ = ["mean_ci95", "paired_auc", "versions", "write_csv", "write_figure", "write_summary"]
+
+# two-sided 95% Student-t critical values for n-1 degrees of freedom (n = 2..30), else normal
+_T95 = [12.71, 4.30, 3.18, 2.78, 2.57, 2.45, 2.36, 2.31, 2.26, 2.23, 2.20, 2.18, 2.16, 2.14, 2.13, 2.12, 2.11, 2.10,
+        2.09, 2.09, 2.08, 2.07, 2.07, 2.06, 2.06, 2.06, 2.05, 2.05, 2.05]
+
+
+def mean_ci95(x: np.ndarray) -> tuple[float, float]:
+    """Mean and half-width of its 95% confidence interval (Student t) over the runs in ``x``."""
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    n = len(x)
+    if n < 2:
+        return (float(x.mean()) if n else float("nan")), float("nan")
+    t = _T95[n - 2] if n - 2 < len(_T95) else 1.96
+    return float(x.mean()), float(t * x.std(ddof=1) / np.sqrt(n))
+
+
+def versions() -> dict:
+    out = {"python": platform.python_version()}
+    for pkg in ("evobot-sim", "numpy", "gymnasium", "pybullet", "filterpy", "yourdfpy", "matplotlib"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = None
+    return out
+
+
+def paired_auc(a: np.ndarray, b: np.ndarray) -> dict:
+    """Area under the evaluation curve (mean over episodes) per run, for two (runs, episodes) arrays.
+
+    Returns the mean AUC of each, their difference ``a - b`` with a 95% CI (Welch-style
+    t interval on independent runs: the two strategies' runs are not paired), and the
+    run counts.
+    """
+    xa, xb = np.nanmean(a, axis=1), np.nanmean(b, axis=1)
+    xa, xb = xa[np.isfinite(xa)], xb[np.isfinite(xb)]
+    ma, ha = mean_ci95(xa)
+    mb, hb = mean_ci95(xb)
+    if len(xa) > 1 and len(xb) > 1:
+        va, vb = xa.var(ddof=1) / len(xa), xb.var(ddof=1) / len(xb)
+        df = (va + vb) ** 2 / max(va**2 / (len(xa) - 1) + vb**2 / (len(xb) - 1), 1e-300)
+        t = _T95[min(int(df), len(_T95)) - 1] if df >= 1 and int(df) - 1 < len(_T95) else 1.96
+        hw = float(t * np.sqrt(va + vb))
+    else:
+        hw = float("nan")
+    return {"auc_a": round(ma, 3), "ci95_a": round(ha, 3), "auc_b": round(mb, 3), "ci95_b": round(hb, 3),
+            "diff": round(ma - mb, 3), "diff_ci95": round(hw, 3), "n_a": int(len(xa)), "n_b": int(len(xb))}
+
+
+def write_figure(out: Path, name: str, fig, header: list[str], rows, summary: dict) -> dict:
+    """``<name>.png``, ``<name>.csv`` (exactly the plotted data) and ``<name>.json`` (the summary)."""
+    out.mkdir(parents=True, exist_ok=True)
+    plots.save(fig, out / f"{name}.png")
+    write_csv(out / f"{name}.csv", header, rows)
+    summary = {"figure": name, **summary, "versions": versions(),
+               "files": [f"{name}.png", f"{name}.csv", f"{name}.json"]}
+    atomic_write_json(out / f"{name}.json", summary)
+    return summary
+
+
+def write_csv(path: Path, header: list[str], rows) -> None:
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(header)
+    w.writerows(rows)
+    atomic_write_text(path, buf.getvalue())
+
+
+def write_summary(out: Path, summary: dict) -> None:
+    atomic_write_json(out / "summary.json", summary)

@@ -1,0 +1,24 @@
+"""The EvoBot bench: the robot, its drive, IR sensors, safe-action gating, pose estimate and PyBullet arena.
+
+Modules, bottom up (each imports only those above it):
+
+``model``
+    the URDF read once with yourdfpy (:class:`~evobot_sim.robot.model.RobotModel`) and the
+    robot in a PyBullet client (:class:`~evobot_sim.robot.model.RobotHandle`).
+``drive``
+    the five actions of Section 4.2 as track speeds, and the control step (physics rate vs
+    control rate, :class:`~evobot_sim.robot.drive.ControlTiming`).
+``sensors``
+    the three IR rays 72° apart on ``rayTestBatch`` and their noise model.
+``gating``
+    safe actions near obstacles (Section 4.2: unsafe actions do not move the robot).
+``params``
+    the fitted noise parameters (``evobot_sim/params/evobot.json``, from :mod:`evobot_sim.calibration`).
+``localization``, ``localization_profiles``
+    the pose EKF (filterpy) and the fitted sensor profiles it fuses.
+``world``
+    the 1.8 m arena with white obstacles in PyBullet DIRECT mode
+    (:class:`~evobot_sim.robot.world.World`, :func:`~evobot_sim.robot.world.resolve_layout`).
+
+The gymnasium env on top of these is :class:`evobot_sim.envs.evobot.EvoBotEnv`.
+"""

@@ -1,0 +1,274 @@
+"""Run independent jobs on a local process pool or on Ray, with on-disk results so a killed sweep resumes.
+
+A *job* is a picklable ``(function, kwargs)`` pair whose result is a dict of numpy arrays
+and JSON-able values.  Each job has a key: a hash of the function's name and its kwargs
+(which include the seed and the whole config).  A finished job's result is written
+atomically to ``<folder>/jobs/<key>.npz`` as soon as it arrives; a later run with the same
+folder loads it instead of recomputing, and a job whose config differs gets a different
+key, so results of different configs never mix.
+
+Progress: one bar counts finished jobs; a job that declares ``units`` (e.g. its
+episodes) and calls :func:`report_progress` as it goes also moves a second bar, so an
+hour-long job is not silent (process backend and in-process runs; on Ray only the job
+bar moves).  Reporting never changes a result.
+
+Results are identical whatever the backend and the number of workers: every job seeds its
+own generator from its kwargs, jobs never share state, and results are returned in job
+order.  ``tests/test_paper2d_runner.py`` checks 1 vs 2 workers and process vs Ray.
+
+Backends
+--------
+``"process"``
+    :class:`concurrent.futures.ProcessPoolExecutor` (fork on Linux) whose workers set
+    OpenBLAS to one thread; with one worker, jobs run in this process, also with one
+    BLAS thread.  Two single-threaded workers use the two cores (threaded BLAS in each
+    would oversubscribe them), and single-threaded BLAS gives the same bits everywhere:
+    measured, threaded BLAS in the main process changed GSOM node weights in the 16th
+    digit.  (The thread count is set through OpenBLAS's C API found in
+    ``/proc/self/maps``; elsewhere only ``OPENBLAS_NUM_THREADS`` is set for children.)
+``"ray"``
+    ``ray.init(num_cpus=workers, include_dashboard=False)`` (unless Ray is already
+    initialised, e.g. connected to a cluster), one remote task per job.  Ray is the
+    optional extra ``pip install 'evobot-sim[ray]'``; without it this backend raises
+    :class:`~evobot_sim.errors.InputError`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import hashlib
+import io
+import json
+import multiprocessing
+import os
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from agents.atomic_io import atomic_write_bytes
+
+from evobot_sim.errors import InputError
+
+__all__ = ["Job", "job_key", "run_jobs", "report_progress", "BACKENDS", "ray_available", "single_threaded_blas"]
+
+BACKENDS = ("process", "ray")
+
+
+@dataclass(frozen=True)
+class Job:
+    fn: Callable[..., dict]
+    kwargs: dict
+    label: str = ""
+    units: int = 0  # work units the job reports through report_progress (0: none); not in its key
+
+
+def job_key(job: Job) -> str:
+    blob = json.dumps({"fn": f"{job.fn.__module__}.{job.fn.__qualname__}", "kwargs": job.kwargs},
+                      sort_keys=True, default=str).encode()
+    return hashlib.sha256(blob).hexdigest()[:20]
+
+
+def _save(path: Path, result: dict) -> None:
+    arrays = {k: np.asarray(v) for k, v in result.items() if isinstance(v, np.ndarray)}
+    meta = {k: v for k, v in result.items() if not isinstance(v, np.ndarray)}
+    buf = io.BytesIO()
+    np.savez(buf, __meta__=np.array(json.dumps(meta, default=str)), **arrays)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def _load(path: Path) -> dict | None:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            out = {k: z[k] for k in z.files if k != "__meta__"}
+            out.update(json.loads(str(z["__meta__"])))
+        return out
+    except Exception:  # a damaged cache entry is recomputed, never trusted
+        return None
+
+
+def _call(job: Job) -> dict:
+    return job.fn(**job.kwargs)
+
+
+def ray_available() -> bool:
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+_BLAS_SETTERS = ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads", "openblas_set_num_threads64_",
+                 "openblas_set_num_threads")
+
+
+def _blas_libs() -> list:
+    """(get, set) thread-count functions of every OpenBLAS loaded in this process (Linux; else [])."""
+    try:
+        with open("/proc/self/maps") as fh:
+            paths = sorted({ln.split()[-1] for ln in fh if "openblas" in ln.lower() and ln.split()[-1].startswith("/")})
+    except OSError:
+        return []
+    out = []
+    for path in paths:
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for name in _BLAS_SETTERS:
+            setter = getattr(lib, name, None)
+            getter = getattr(lib, name.replace("set_", "get_"), None)
+            if setter is not None and getter is not None:
+                setter.argtypes, getter.restype = [ctypes.c_int], ctypes.c_int
+                out.append((getter, setter))
+                break
+    return out
+
+
+@contextlib.contextmanager
+def single_threaded_blas():
+    """Run the block with one BLAS thread (restored afterwards); children started inside inherit it.
+
+    A threaded matrix product can differ from a single-threaded one in the last bit; one
+    thread everywhere makes results independent of where a job runs.
+    """
+    keys = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+    old_env = {k: os.environ.get(k) for k in keys}
+    for k in keys:
+        os.environ[k] = "1"
+    libs = _blas_libs()
+    old = [get() for get, _ in libs]
+    for _, set_ in libs:
+        set_(1)
+    try:
+        yield
+    finally:
+        for (_, set_), n in zip(libs, old):
+            set_(n)
+        for k, v in old_env.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+_PROGRESS: Callable[[int], None] | None = None  # where report_progress counts, while jobs run
+
+
+def report_progress(n: int = 1) -> None:
+    """Count ``n`` finished work units of the running job (a no-op when nobody listens)."""
+    if _PROGRESS is not None:
+        _PROGRESS(n)
+
+
+def _shared_adder(counter) -> Callable[[int], None]:
+    def add(n: int) -> None:
+        with counter.get_lock():
+            counter.value += n
+
+    return add
+
+
+def _worker_init(counter=None) -> None:
+    global _PROGRESS
+    _PROGRESS = None if counter is None else _shared_adder(counter)
+    for _, set_ in _blas_libs():
+        set_(1)
+
+
+def _call_single(job: Job) -> dict:
+    with single_threaded_blas():
+        return _call(job)
+
+
+def _run_process(jobs: list[Job], todo: list[int], workers: int, finish, units_bar=None) -> None:
+    counter = multiprocessing.Value("q", 0) if units_bar is not None else None
+    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), initializer=_worker_init,
+                             initargs=(counter,)) as pool:
+        pending = {pool.submit(_call, jobs[i]): i for i in todo}
+        while pending:
+            done, _ = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
+            for f in done:
+                finish(pending.pop(f), f.result())
+            if counter is not None:
+                units_bar.update(counter.value - units_bar.n)
+
+
+def _run_ray(jobs: list[Job], todo: list[int], workers: int, finish) -> None:
+    try:
+        import ray
+    except ImportError:
+        raise InputError("--backend ray needs Ray, the optional extra: pip install 'evobot-sim[ray]'") from None
+    started = not ray.is_initialized()
+    if started:
+        with single_threaded_blas():
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    try:
+        remote = ray.remote(num_cpus=1)(_call_single)
+        pending = {remote.remote(jobs[i]): i for i in todo}
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for ref in done:
+                res = ray.get(ref)
+                # object-store arrays are read-only views: copy them out
+                finish(pending.pop(ref), {k: np.array(v) if isinstance(v, np.ndarray) else v for k, v in res.items()})
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def run_jobs(jobs: list[Job], folder: str | Path | None = None, workers: int = 2,
+             progress: bool = True, desc: str = "jobs", backend: str = "process", unit: str = "units") -> list[dict]:
+    """Run ``jobs`` (resuming from ``folder/jobs`` if given) and return their results in order.
+
+    Jobs are submitted in list order (put the longest first).  ``unit`` names what the
+    jobs' ``units`` count (the second bar).  With one worker (or one
+    job to do) they run in this process; every job runs with one BLAS thread
+    (:func:`single_threaded_blas`), wherever it runs.
+    """
+    global _PROGRESS
+    if workers < 1:
+        raise InputError(f"workers must be >= 1, got {workers}")
+    if backend not in BACKENDS:
+        raise InputError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    results: list[dict | None] = [None] * len(jobs)
+    cache = Path(folder) / "jobs" if folder is not None else None
+    todo = []
+    for i, job in enumerate(jobs):
+        if cache is not None and (cache / f"{job_key(job)}.npz").exists():
+            results[i] = _load(cache / f"{job_key(job)}.npz")
+        if results[i] is None:
+            todo.append(i)
+    bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc=desc, disable=not progress, leave=False)
+    units = sum(jobs[i].units for i in todo)
+    units_bar = (tqdm(total=units, desc=f"{desc} ({unit})", unit=unit[:-1] if unit.endswith("s") else unit,
+                      leave=False, position=1)
+                 if progress and units and backend != "ray" else None)
+
+    def finish(i: int, res: dict) -> None:
+        results[i] = res
+        if cache is not None:
+            _save(cache / f"{job_key(jobs[i])}.npz", res)
+        bar.update(1)
+
+    if backend == "ray" and todo:
+        _run_ray(jobs, todo, workers, finish)
+    elif workers == 1 or len(todo) == 1:
+        _PROGRESS = None if units_bar is None else units_bar.update
+        try:
+            with single_threaded_blas():
+                for i in todo:
+                    finish(i, _call(jobs[i]))
+        finally:
+            _PROGRESS = None
+    elif todo:
+        _run_process(jobs, todo, workers, finish, units_bar)
+    if units_bar is not None:
+        units_bar.close()
+    bar.close()
+    return results  # type: ignore[return-value]

@@ -1,0 +1,159 @@
+"""Write the robot study's report: CSVs of exactly what is plotted, PNGs, an mp4, summary.json."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from agents.atomic_io import atomic_write_bytes, atomic_write_json
+from agents.similarity import cosine_to_rows
+
+from evobot_sim import plots
+from evobot_sim.results import mean_ci95, versions, write_csv
+
+PAPER = ("Paper (Fig. of robot results): all average returns are negative; SOM-based exploration "
+         "accumulates a higher average return than ε-greedy on T1, T2 and T3 (ε = 0.7, 10 runs of 300 s).")
+
+
+def _arena(ax, layout) -> None:
+    ax.add_patch(plots.plt.Rectangle((0, 0), layout.width, layout.height, fill=False, lw=2))
+    for b in layout.obstacles:
+        ax.add_patch(plots.plt.Rectangle(np.asarray(b.center) - np.asarray(b.size) / 2, *b.size, color="0.6"))
+    for g in layout.goals:
+        ax.add_patch(plots.plt.Circle(g.center, g.radius, fill=False, ls="--", color="k"))
+        ax.annotate(g.name, g.center, ha="center", va="center", fontsize=8)
+    ax.set_xlim(0, layout.width), ax.set_ylim(0, layout.height), ax.set_aspect("equal")
+
+
+def _get(res: dict, key: str, k: int) -> float:
+    """``res[key][k]`` as a float, NaN where a (cached, older) result lacks the key."""
+    return float(res[key][k]) if key in res else float("nan")
+
+
+def _mean_or_none(values: list[float], digits: int = 4) -> float | None:
+    """The mean of the finite values (rounded), None if there are none (e.g. no advised step)."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    return round(float(v.mean()), digits) if len(v) else None
+
+
+def write_report(cfg, out: Path, layout, names, explored, kb, jobs, results) -> dict:
+    targets, strategies = list(cfg.targets), list(cfg.strategies)
+
+    # 1. where the clusters (tasks) were found
+    seen = explored["seen_at"]
+    fig, ax = plots.plt.subplots(figsize=(4.5, 4.5))
+    _arena(ax, layout)
+    for k, name in enumerate(names):
+        pts = seen[seen[:, 2] == k]
+        ax.scatter(pts[:, 0], pts[:, 1], s=4, label=f"{name} ({len(pts)})")
+    ax.legend(fontsize=7, loc="upper right")
+    ax.set_title(f"tasks discovered in {cfg.explore_s:.0f} s of random driving", fontsize=9)
+    plots.save(fig, out / "clusters.png")
+    write_csv(out / "clusters.csv", ["x", "y", "task"], [[x, y, names[int(k)]] for x, y, k in seen])
+
+    # 2. the knowledge base, coloured by most similar source task
+    W = explored["weights"]
+    map_summary = None
+    if len(W):
+        sims = cosine_to_rows(W, kb.nodes)  # (N, K)
+        fig, ax = plots.plt.subplots(figsize=(4.5, 4))
+        plots.som_map(ax, sims, kb.side, names)
+        ax.set_title(f"knowledge base: {kb.side}x{kb.side} nodes, {len(W)} source tasks", fontsize=9)
+        plots.save(fig, out / "som_map.png")
+        write_csv(out / "som_map.csv", ["node", "best_task", "cosine"] + [f"cos_{n}" for n in names],
+             [[i, names[int(sims[i].argmax())], sims[i].max(), *sims[i]] for i in range(len(sims))])
+        map_summary = {"side": kb.side, "nodes": kb.n_nodes,
+                       "best_node_cosine_per_task": dict(zip(names, sims.max(axis=0).round(4).tolist()))}
+
+    # 3. every run; bar chart of the average return per target and strategy; learning curves
+    rows, table = [], {t: {} for t in targets}
+    by = {(j.kwargs["strategy"], j.kwargs["run"]): r for j, r in zip(jobs, results)}
+    for s in strategies:
+        runs = [by[(s, r)] for r in range(cfg.runs) if (s, r) in by]
+        for r, res in enumerate(runs):
+            for k, t in enumerate(targets):
+                rows.append([s, r, t, res["return"][k], int(res["goals"][k]), res["advice_share"][k], res["winner_cos"][k],
+                             _get(res, "advice_differs_share", k), int(res["steps"][k]) if "steps" in res else ""])
+        for k, t in enumerate(targets):
+            ret = np.array([res["return"][k] for res in runs])
+            mu, hw = mean_ci95(ret)
+            table[t][s] = {"mean_return": round(mu, 1), "ci95": round(hw, 1), "runs": len(ret),
+                           "goals_per_run": round(float(np.mean([res["goals"][k] for res in runs])), 2) if runs else None,
+                           "advice_share": round(float(np.mean([res["advice_share"][k] for res in runs])), 4) if runs else None,
+                           # over advised steps: the advice differed from the agent's own greedy action (issue 6)
+                           "advice_differs_share": _mean_or_none([_get(res, "advice_differs_share", k) for res in runs]),
+                           "steps_per_run": _mean_or_none([_get(res, "steps", k) for res in runs], 1)}
+    write_csv(out / "runs.csv", ["strategy", "run", "target", "return", "goals_reached", "advice_share", "mean_winner_cosine",
+                            "advice_differs_share", "steps"], rows)
+
+    fig, ax = plots.plt.subplots(figsize=(5, 3.2))
+    width = 0.8 / max(1, len(strategies))
+    bar_rows = []
+    for i, s in enumerate(strategies):
+        mu = [table[t].get(s, {}).get("mean_return", np.nan) for t in targets]
+        hw = [table[t].get(s, {}).get("ci95", np.nan) for t in targets]
+        ax.bar(np.arange(len(targets)) + i * width, mu, width, yerr=hw, capsize=3, label=s, color=plots.COLOURS.get(s))
+        bar_rows += [[t, s, m, h] for t, m, h in zip(targets, mu, hw)]
+    ax.set_xticks(np.arange(len(targets)) + width * (len(strategies) - 1) / 2, targets)
+    ax.set_ylabel(f"return over {cfg.run_s:.0f} s (mean, 95% CI)")
+    ax.legend(fontsize=8)
+    ax.set_title("paper: all negative, SOM advice higher on every target", fontsize=8)
+    plots.save(fig, out / "returns.png")
+    write_csv(out / "returns.csv", ["target", "strategy", "mean_return", "ci95"], bar_rows)
+
+    n = int(round(cfg.run_s * cfg.control_hz))
+    t_s = np.arange(1, n + 1) / cfg.control_hz
+    fig, axes = plots.plt.subplots(1, len(targets), figsize=(3.3 * len(targets), 3), squeeze=False, sharey=True)
+    curve_rows = []
+    for k, t in enumerate(targets):
+        for s in strategies:
+            cur = np.array([by[(s, r)]["curve"][k] for r in range(cfg.runs) if (s, r) in by])
+            if len(cur):
+                plots.curves(axes[0, k], t_s, cur, s, plots.COLOURS.get(s))
+                with np.errstate(all="ignore"), warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)  # no episode ended yet: NaN
+                    m = np.nanmean(cur, axis=0)
+                curve_rows += [[t, s, ts, mv] for ts, mv in zip(t_s[::3], m[::3])]
+        axes[0, k].set_title(t, fontsize=9), axes[0, k].set_xlabel("time (s)")
+    axes[0, 0].set_ylabel("cumulative return")
+    axes[0, -1].legend(fontsize=8)
+    plots.save(fig, out / "curves.png")
+    write_csv(out / "curves.csv", ["target", "strategy", "time_s", "mean_cumulative_return"], curve_rows)
+
+    # 4. a short video and a few frames of a target run (greedy on run 0's learned T1 weights)
+    media = _video(cfg, out, by.get(("som_advice", 0)) or by.get((strategies[0], 0)))
+    return {"study": "robot", "config": cfg.to_dict(), "source_tasks": dict(zip(names, explored["patterns"].tolist())),
+            "exploration_steps": int(explored["steps"]), "results": table, "paper": PAPER, "som_map": map_summary,
+            "media": media, "versions": versions(), "files": sorted(p.name for p in out.iterdir() if p.is_file())}
+
+
+def _video(cfg, out: Path, res, steps: int = 45) -> list[str]:
+    if res is None or "weights_T1_run0" not in res:
+        return []
+    from evobot_sim.envs.evobot import EvoBotEnv
+    from evobot_sim.render import Mp4Writer, encode_png
+
+    W = np.asarray(res["weights_T1_run0"])
+    env = EvoBotEnv(arena=cfg.arena, task=cfg.targets[0], tasks=(), physics=cfg.physics, render_mode="rgb_array",
+                    localization_profile=cfg.localization, representation=cfg.representation)
+    _, info = env.reset(seed=cfg.seed)
+    written = []
+    with Mp4Writer(out / "run.mp4", fps=cfg.control_hz, size=env.render_size) as mp4:
+        for i in range(steps):
+            frame = env.render()
+            mp4.write(frame)
+            if i % 15 == 0:
+                atomic_write_bytes(out / f"frame_{i:03d}.png", encode_png(frame))
+                written.append(f"frame_{i:03d}.png")
+            _, _, term, trunc, info = env.step(int(np.argmax(W @ info["features"])))
+            if term or trunc:
+                break
+    env.close()
+    return written + ["run.mp4"]
+
+
+def write_summary(out: Path, summary: dict) -> None:
+    atomic_write_json(out / "summary.json", summary)
