@@ -2,8 +2,12 @@
 
 Each subcommand lives in a module of :mod:`evobot_sim.commands` that defines
 ``register(subparsers)``; the parser it adds sets ``func=run`` where ``run(args) -> int``.
-Bad input (any class in :func:`evobot_sim.errors.input_errors`) is printed as one line
-``evobot-sim: error: <file>: <problem>`` with exit status 2, never as a traceback.
+Bad input is printed as one line ``evobot-sim: error: <file or flag>: <problem>`` with exit
+status 2, never as a traceback: a usage error by the parser (:class:`~evobot_sim.commands.argcheck.Parser`),
+an out-of-range flag or an unusable output path by :func:`~evobot_sim.commands.argcheck.check_args`
+before any work starts, and a malformed input file by the loaders (any class in
+:func:`evobot_sim.errors.input_errors`).  An unexpected internal error still shows its
+traceback: that is a bug, not bad input.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ import importlib
 import sys
 
 from evobot_sim import __version__
+from evobot_sim.commands.argcheck import Parser, check_args
 from evobot_sim.errors import input_errors
 
 COMMAND_MODULES = [
@@ -29,7 +34,7 @@ COMMAND_MODULES = [
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="evobot-sim", description=__doc__.splitlines()[0])
+    p = Parser(prog="evobot-sim", description=__doc__.splitlines()[0])
     p.add_argument("--version", action="version", version=f"evobot-sim {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
@@ -50,6 +55,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
+        check_args(args)
         return int(args.func(args) or 0)
     except input_errors() as exc:
         print(f"evobot-sim: error: {exc}", file=sys.stderr)

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import assume, given, settings, strategies as st
 from hypothesis.extra.numpy import arrays
 
 from agents.features import Dimension, FeatureSpec
@@ -15,6 +15,8 @@ vec = arrays(np.float64, 7, elements=finite)
 @settings(max_examples=200, deadline=None)
 @given(vec, vec, st.floats(1e-3, 1e3))
 def test_cosine_bounded_symmetric_scale_invariant(a, b, k):
+    # scaling a subnormal entry rounds it (or to 0): the direction itself changes, so leave those out
+    assume(np.all((a == 0) | (np.abs(a) > 1e-300)))
     c = cosine(a, b)
     assert -1.0 <= c <= 1.0
     assert c == pytest.approx(cosine(b, a), abs=1e-12)
@@ -27,6 +29,15 @@ def test_cosine_to_rows_matches_pairwise(W, x):
     c = cosine_to_rows(W, x)
     np.testing.assert_allclose(c, [cosine(w, x) for w in W], atol=1e-9)
     np.testing.assert_allclose(cosine_to_rows(W, np.stack([x, 2 * x]))[1], c, atol=1e-9)
+
+
+@pytest.mark.parametrize("tiny", [1e-162, 1e-200, 5e-310])
+def test_cosine_of_a_tiny_vector_is_that_of_its_direction(tiny):
+    """|x|² underflows: the cosine is still the direction's (property tests found 0 for x and 1 for 2x)."""
+    x, W = np.full(7, tiny), np.ones((3, 7))
+    assert cosine(x, W[0]) == pytest.approx(1.0)
+    np.testing.assert_allclose(cosine_to_rows(W, np.stack([x, 2 * x])), 1.0)
+    np.testing.assert_allclose(cosine_to_rows(np.stack([x, -x]), W[0]), [1.0, -1.0])
 
 
 def test_cosine_known_values_and_zero_vector():

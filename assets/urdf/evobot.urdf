@@ -2,7 +2,7 @@
 <!--
   EvoBot (SUTD MEC lab) as a two-wheel differential-drive robot for PyBullet.
 
-  Single source of the robot's geometry: evobot_sim/robot.py reads the wheel radius,
+  Single source of the robot's geometry: evobot_sim/robot/model.py reads the wheel radius,
   the track width and the IR sensor poses from this file (issue 4), never from Python.
 
   Frames: x forward, y left, z up.  base_link's frame is the midpoint of the wheel axle,
@@ -31,7 +31,7 @@
   caster at the rear.  The axle sits 0.022 m ahead of the chassis centre so that the
   centre of mass (x = -0.018 m, 0.026 m above the floor) lies between the axle and the
   caster; the robot tips forward only when braking harder than g * 0.018 / 0.026
-  ~ 6.8 m/s^2, far above what the motor force limit in evobot_sim/drive.py allows.
+  ~ 6.8 m/s^2, far above what the motor force limit in evobot_sim/robot/drive.py allows.
 
   Caster: a sphere (radius 0.008 m) on a *fixed* joint with zero lateral, rolling and
   spinning friction: an ideal omnidirectional ball caster.  A fixed joint has no motor

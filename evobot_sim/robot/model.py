@@ -113,6 +113,21 @@ class RobotModel:
         return load_into(client_id, pose, self)
 
 
+def _bad_geometry(g) -> str | None:
+    """Why a box/cylinder/sphere geometry is unusable (a size not finite and > 0), or None."""
+    for name in ("box", "cylinder", "sphere"):
+        shape = getattr(g, name, None) if g is not None else None
+        if shape is None:
+            continue
+        dims = {"box": lambda: {"size": shape.size}, "cylinder": lambda: {"radius": shape.radius, "length": shape.length},
+                "sphere": lambda: {"radius": shape.radius}}[name]()
+        for dim, v in dims.items():
+            vals = np.atleast_1d(np.asarray(v if v is not None else np.nan, dtype=float))
+            if not (np.isfinite(vals).all() and (vals > 0).all()):
+                return f"{name} {dim} must be finite and > 0, got {np.asarray(v).tolist()}"
+    return None
+
+
 @functools.lru_cache(maxsize=16)
 def _load_cached(path: str, _mtime: int) -> RobotModel:
     def fail(problem: str) -> RobotModelError:
@@ -185,6 +200,11 @@ def _load_cached(path: str, _mtime: int) -> RobotModel:
         if e[0] + e[1] < e[2] * (1 - 1e-9):
             raise fail(f"link {link.name!r} inertia violates the triangle inequality {e.tolist()}")
         mass += float(ine.mass)
+        for kind, shapes in (("visual", link.visuals), ("collision", link.collisions)):
+            for shape in shapes:
+                bad = _bad_geometry(shape.geometry)
+                if bad:
+                    raise fail(f"link {link.name!r} {kind} geometry: {bad}")
     wheels = []
     for jname in (LEFT_WHEEL_JOINT, RIGHT_WHEEL_JOINT):
         j = joint_map.get(jname)

@@ -62,14 +62,36 @@ _PARK = (-1.0, -1.0, 0.0)  # where the robot settles before the state is saved
 GRAVITY = 9.81
 
 
+#: the robot arena's side must lie in this range (m): the EvoBot's is 1.8 m
+ARENA_SIZE_RANGE_M = (0.2, 100.0)
+#: the free space must hold the robot's footprint disc with this clearance on each side, plus
+#: a position farther than the "close" range from the walls (start poses need one)
+START_CLEARANCE_M = 0.02
+
+
 def resolve_layout(layout: str | Layout) -> Layout:
-    """A :class:`Layout` (name/path loaded) fit for the robot: metres, a square arena."""
+    """A :class:`Layout` (name/path loaded) fit for the robot: metres, a square arena of sane size with room for the robot.
+
+    Refused with :class:`InputError` naming the file: other units, a non-square arena, a
+    side outside :data:`ARENA_SIZE_RANGE_M`, or free space (inside the border wall) too
+    small for the robot's footprint (from the URDF) plus :data:`START_CLEARANCE_M` and
+    the "close" range on every side (no start pose could exist).
+    """
     L = layout if isinstance(layout, Layout) else load_layout(layout)
     if L.units != "m":
         raise InputError(f"{L.source}: the robot arena needs units = \"m\", got {L.units!r}")
     if L.width != L.height:
         raise InputError(f"{L.source}: the robot's features need a square arena, "
                          f"got {L.width:g} x {L.height:g} m")
+    lo, hi = ARENA_SIZE_RANGE_M
+    if not lo <= L.width <= hi:
+        raise InputError(f"{L.source}: arena side {L.width:g} m is outside {lo:g}..{hi:g} m")
+    need = 2 * (RobotModel.load().footprint_radius + START_CLEARANCE_M + CLOSE_RANGE_M)
+    free = float(min(L.free_hi - L.free_lo))
+    if free <= need:
+        raise InputError(f"{L.source}: free space {free:g} m (inside the walls) is too small for the robot: it "
+                         f"needs more than {need:.3g} m (footprint, clearance and the {CLOSE_RANGE_M:g} m close range "
+                         f"on each side)")
     return L
 
 

@@ -45,7 +45,8 @@ from agents.qlearning import QLambdaConfig
 
 from evobot_sim import plots
 from evobot_sim.results import mean_ci95, paired_auc, versions, write_csv
-from evobot_sim.studies.robot_study import RobotStudyConfig, _explore_job, _target_job, arena_summary, check_sources, source_names
+from evobot_sim.studies.robot_study import (RobotStudyConfig, _explore_job, _target_job, arena_summary, check_goals,
+                                            check_sources, source_names)
 from evobot_sim.runner import Job, run_jobs
 
 __all__ = ["AblationConfig", "run_ablation"]
@@ -127,8 +128,10 @@ def run_ablation(cfg: AblationConfig, out_dir: str | Path, workers: int = 2, pro
 
     t0 = time.perf_counter()
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     layouts = {a: resolve_layout(a) for a in cfg.arenas}  # a bad arena fails here, before any work
+    for L in layouts.values():
+        check_goals(L, cfg.targets)
+    out.mkdir(parents=True, exist_ok=True)
 
     # 1. arena check: how much of the floor counts as "close"
     checks = [close_share(layouts[a], n_poses=cfg.arena_poses, seed=cfg.seed) for a in cfg.arenas]

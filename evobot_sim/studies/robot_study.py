@@ -56,6 +56,7 @@ from agents.gsom import GSOMConfig
 from agents.knowledge_base import KnowledgeBase
 from agents.qlearning import QLambdaConfig, make_learner
 
+from evobot_sim.robot.drive import N_ACTIONS
 from evobot_sim.runner import Job, run_jobs
 
 __all__ = ["RobotStudyConfig", "run_robot_study"]
@@ -236,17 +237,32 @@ def _target_job(cfg: dict, strategy: str, run: int, kb_path: str, kb_sha: str) -
 
 
 def _load_kb_in(path, representation: str, size: float, n_env: int) -> KnowledgeBase:
-    """A saved knowledge base whose feature fingerprint must be that of ``representation``."""
+    """A saved knowledge base that fits the study: its fingerprint, action count and feature count."""
     from agents.knowledge_base import KnowledgeBaseError
 
     known = {FeatureSpec.robot(r, size=size, n_env=n_env).fingerprint: r for r in ROBOT_REPRESENTATIONS}
-    want = FeatureSpec.robot(representation, size=size, n_env=n_env).fingerprint
+    spec = FeatureSpec.robot(representation, size=size, n_env=n_env)
+    want = spec.fingerprint
     kb = KnowledgeBase.load(path)
     if kb.fingerprint != want:
         held = f"{known[kb.fingerprint]!r} features" if kb.fingerprint in known else "unknown features"
         raise KnowledgeBaseError(f"{path}: feature fingerprint {kb.fingerprint!r} ({held}) does not match the "
                                  f"study's representation {representation!r} ({want!r})")
+    if (kb.n_actions, kb.n_features) != (N_ACTIONS, spec.n_features):
+        raise KnowledgeBaseError(f"{path}: holds {kb.n_actions} actions x {kb.n_features} features, the study's "
+                                 f"{representation!r} representation needs {N_ACTIONS} x {spec.n_features}")
     return kb
+
+
+def check_goals(layout, names, what: str = "target") -> None:
+    """Refuse (naming the layout) a study whose ``names`` are not all goals of ``layout``."""
+    from evobot_sim.errors import InputError
+
+    goals = [g.name for g in layout.goals]
+    missing = [n for n in names if n not in goals]
+    if missing:
+        raise InputError(f"{layout.source}: has no goal {missing[0]!r} (the study's {what}s: {', '.join(names)}; "
+                         f"the layout's goals: {', '.join(goals) or 'none'})")
 
 
 def run_robot_study(cfg: RobotStudyConfig, out_dir: str | Path, workers: int = 2, progress: bool = True,
@@ -256,14 +272,15 @@ def run_robot_study(cfg: RobotStudyConfig, out_dir: str | Path, workers: int = 2
 
     t0 = time.perf_counter()
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     from evobot_sim.robot.world import resolve_layout
 
     layout = resolve_layout(cfg.arena)  # a bad arena file fails here, before any work
+    check_goals(layout, cfg.targets)
     stim = [s.name for s in layout.stimuli]
     spec = FeatureSpec.robot(cfg.representation, size=layout.width, n_env=len(stim))  # = the env's feature_spec
     fingerprint = spec.fingerprint
     base = _load_kb_in(kb_in, cfg.representation, layout.width, len(stim)) if kb_in is not None else None  # ... and a bad KB file
+    out.mkdir(parents=True, exist_ok=True)  # only once every input is known to be good
     (explored,) = run_jobs([Job(_explore_job, {"cfg": cfg.to_dict()}, "explore")], out, workers=1,
                            progress=progress, desc="exploration")
     patterns = explored["patterns"]
