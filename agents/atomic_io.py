@@ -2,20 +2,56 @@
 
 The data goes to a temporary file in the destination folder, is flushed and fsync'ed,
 then ``os.replace``'d over the destination (atomic on POSIX), and the folder is fsync'ed.
-If anything fails the temporary file is removed and the previous file is untouched.
-Every file the project writes goes through here (the knowledge base, CSVs, JSON, PNGs).
+If anything fails (any exception, ``KeyboardInterrupt`` included, raised inside the
+``with`` block or by the flush, fsync or rename) the temporary file is removed and the
+previous file is untouched.  Every file the project writes goes through here (the
+knowledge base, CSVs, JSON, PNGs).
+
+Temporary files of dead writers
+-------------------------------
+A writer killed outright (SIGKILL, power loss) cannot remove its temporary file, so the
+name says who wrote it: ``.<name>.<pid>.<12 hex digits>.tmp`` beside ``<name>``.  Every
+save, and :func:`remove_stale_temps` (which loaders may call, e.g.
+:meth:`agents.knowledge_base.KnowledgeBase.load`), removes the temporary files *of that
+one target* whose writer is gone:
+
+* ``.<name>.<pid>.<hex12>.tmp`` when no process ``pid`` exists (``os.kill(pid, 0)``
+  raises ``ProcessLookupError``).  The running process's own files, those of any live
+  process (another user's included) and those of a killed but not yet reaped (zombie)
+  writer are left; so are those written from another PID namespace or machine into a
+  shared folder whose PID happens to be live here, while one whose PID is free here is
+  taken for dead: do not share a target between hosts or containers.
+* ``.<name>.<8 characters>.tmp`` (the name before PIDs were recorded) when it was last
+  modified more than 2 s before this process started (``/proc/self/stat``; without
+  ``/proc`` they are left alone).
+
+Only names of exactly these two forms for exactly ``<name>`` are touched, never another
+target's temporary files nor any other file: the part between ``.<name>.`` and ``.tmp``
+has no dot in the old form and one in the new, and the new form's last part has 12
+characters where the old form's has 8, so ``.a.7.<8 characters>.tmp`` (an old-style one
+of ``a.7``) is never taken for one of ``a`` written by PID 7.  Removal is best effort:
+an error (a read-only folder, a file removed meanwhile) is ignored and never fails the
+save.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
-import tempfile
+import re
+import secrets
+import stat
 from pathlib import Path
 from typing import IO, Iterator
 
-__all__ = ["atomic_open", "atomic_write_bytes", "atomic_write_text", "atomic_write_json"]
+__all__ = ["atomic_open", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "remove_stale_temps"]
+
+_NEW_TEMP = re.compile(r"([0-9]{1,10})\.[0-9a-f]{12}")  # the part between ".<name>." and ".tmp"
+_OLD_TEMP = re.compile(r"[a-z0-9_]{8}")  # tempfile.mkstemp's random part (before PIDs were recorded)
+_OLD_MARGIN_S = 2.0  # /proc/stat's boot time has whole seconds
+_FLAGS = os.O_RDWR | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
 
 
 @contextlib.contextmanager
@@ -26,16 +62,22 @@ def atomic_open(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
     folder.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+    remove_stale_temps(path)
+    fd, tmp = _create_temp(folder, path.name)
     try:
-        os.fchmod(fd, _mode_for(path))  # mkstemp makes 0600; keep the file's mode or honour the umask
-        with os.fdopen(fd, mode, **({} if "b" in mode else {"encoding": "utf-8", "newline": ""})) as fh:
+        try:
+            os.fchmod(fd, _mode_for(path))  # created 0600; keep the file's mode or honour the umask
+            fh = os.fdopen(fd, mode, **({} if "b" in mode else {"encoding": "utf-8", "newline": ""}))
+        except BaseException:
+            os.close(fd)
+            raise
+        with fh:
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
-        with contextlib.suppress(FileNotFoundError):
+        with contextlib.suppress(OSError):  # FileNotFoundError: already renamed; never mask the error
             os.unlink(tmp)
         raise
     with contextlib.suppress(OSError):
@@ -44,6 +86,78 @@ def atomic_open(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
             os.fsync(dfd)
         finally:
             os.close(dfd)
+
+
+def _create_temp(folder: Path, name: str) -> tuple[int, str]:
+    """A new, exclusively created ``.<name>.<pid>.<hex12>.tmp`` in ``folder`` (mode 0600)."""
+    for _ in range(100):
+        tmp = os.path.join(folder, f".{name}.{os.getpid()}.{secrets.token_hex(6)}.tmp")
+        try:
+            return os.open(tmp, _FLAGS, 0o600), tmp
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"{folder}: no free temporary file name for {name}")
+
+
+def remove_stale_temps(path: str | os.PathLike) -> list[Path]:
+    """Remove the temporary files of ``path`` left by dead writers (module docstring); returns them.
+
+    Best effort and cheap (one directory listing): never raises for I/O errors.
+    """
+    path = Path(path)
+    name = path.name
+    if not name or name in (".", ".."):
+        return []
+    folder = path.parent if str(path.parent) else Path(".")
+    prefix = f".{name}."
+    removed: list[Path] = []
+    try:
+        names = [n for n in os.listdir(folder) if n.startswith(prefix) and n.endswith(".tmp")]
+    except (OSError, ValueError):
+        return removed
+    for n in names:
+        middle, tmp = n[len(prefix):-4], folder / n
+        new = _NEW_TEMP.fullmatch(middle)
+        try:
+            if new:
+                stale = not _pid_alive(int(new.group(1)))
+            elif _OLD_TEMP.fullmatch(middle):
+                start = _process_start_time()
+                stale = start is not None and tmp.lstat().st_mtime < start - _OLD_MARGIN_S
+            else:
+                continue
+            if stale and stat.S_ISREG(tmp.lstat().st_mode):
+                os.unlink(tmp)
+                removed.append(tmp)
+        except OSError:
+            continue
+    return removed
+
+
+def _pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` exists (a zombie counts; anything unclear counts as alive)."""
+    if pid < 1 or pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (OSError, OverflowError, ValueError):  # PermissionError: another user's live process
+        return True
+    return True
+
+
+@functools.lru_cache(maxsize=1)
+def _process_start_time() -> float | None:
+    """This process's start as a Unix time (from /proc), or None where it cannot be read."""
+    try:
+        with open("/proc/self/stat", encoding="ascii", errors="replace") as fh:
+            ticks = int(fh.read().rsplit(")", 1)[1].split()[19])  # field 22, starttime (comm may hold ')')
+        with open("/proc/stat", encoding="ascii", errors="replace") as fh:
+            boot = next(int(line.split()[1]) for line in fh if line.startswith("btime "))
+        return boot + ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, StopIteration):
+        return None
 
 
 def _mode_for(path: Path) -> int:

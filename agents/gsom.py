@@ -34,6 +34,8 @@ Choices and corrections (tie-breaker: the authors' MATLAB ``GSOM_add_new.m``)
   paper's "mean" is the option, and the 2D study reports both (issue 6).
 * Cut-off: h < ``h_cutoff`` (1e-6) counts as 0 and only the grid box of radius
   ⌊σ·√(2 ln(1/h_cutoff))⌋ around the winner is touched (σ0=50: it pays late in training).
+  Once σ² underflows (σ ≲ 5e-155: a tiny σ0 or τ1, or N_iter ≳ 96,000 with the default
+  τ1) h is its limit σ → 0, 1 at the winner and 0 elsewhere, instead of a division by 0.
 
 Grid layout: nodes are stored row-major on a side×side grid, node k ↔ (row, col) =
 divmod(k, side); row 0 is north, column 0 is west.  The authors' MATLAB index is
@@ -66,7 +68,7 @@ from .growth_analysis import de_a_max_dN, e_a_max, square_growth  # noqa: F401  
 from .gsom_coef import CoefEngine
 from .gsom_config import ENGINES, GSOMConfig, TrainLog
 from .gsom_grid import grow_square_rows  # noqa: F401  (re-exported)
-from .gsom_span import SpanEngine
+from .gsom_span import SpanEngine, gaussian_profile
 from .similarity import cosine_to_rows, row_norms
 
 __all__ = ["GSOMConfig", "TrainLog", "GSOM", "ENGINES", "grow_square_rows", "e_a_max", "de_a_max_dN", "square_growth"]
@@ -158,15 +160,18 @@ class GSOM:
         """Window radius R and, over grid offsets (2s-1)², a = κ·h, 1-a, (1-a)², 2a(1-a), a².
 
         h = exp(-d²/2σ²) = exp(-Δr²/2σ²)·exp(-Δc²/2σ²) (separable); h < h_cutoff ⇒ h = 0.
+        Once σ² underflows h is 1 at the winner and 0 elsewhere (:func:`gaussian_profile`).
         """
         s, cut = self._side, self.config.h_cutoff
         k = np.arange(1 - s, s, dtype=np.float64)
-        g = np.exp(k * k * (-0.5 / (sigma * sigma)))
+        g = gaussian_profile(k, sigma)
         H = np.multiply.outer(g, g)
         R = s - 1
         if cut > 0.0:
             H[H < cut] = 0.0
-            R = min(R, int(sigma * math.sqrt(2.0 * math.log(1.0 / cut)) + 1e-9))
+            r = sigma * math.sqrt(2.0 * math.log(1.0 / cut)) + 1e-9
+            if r < R:  # not if r is inf or NaN (huge σ, subnormal cut-off): whole grid, h < cut is 0 anyway
+                R = int(r)
         A = H * kappa
         B = 1.0 - A
         return R, (A, B, B * B, 2.0 * A * B, A * A)

@@ -60,19 +60,20 @@ class GSOMConfig:
 
     def __post_init__(self) -> None:
         n, cap = self.initial_nodes, self.max_nodes
-        real, integral = numbers.Real, numbers.Integral
-        pos = lambda v: isinstance(v, real) and math.isfinite(v) and v > 0  # noqa: E731
+        integer = lambda v: isinstance(v, numbers.Integral) and not isinstance(v, bool)  # noqa: E731
+        pos = lambda v: _real(v) and math.isfinite(v) and v > 0  # noqa: E731
         checks = {
-            "initial_nodes": (isinstance(n, integral) and n >= 1 and math.isqrt(n) ** 2 == n,
-                              "a positive perfect square"),
+            "initial_nodes": (integer(n) and n >= 1 and math.isqrt(n) ** 2 == n, "a positive perfect square"),
             "sigma0": (pos(self.sigma0), "finite and > 0"), "tau1": (pos(self.tau1), "finite and > 0"),
             "kappa0": (pos(self.kappa0) and self.kappa0 <= 1, "in (0, 1]"), "tau2": (pos(self.tau2), "finite and > 0"),
-            "growth_threshold": (isinstance(self.growth_threshold, real) and self.growth_threshold >= 0, ">= 0"),
-            "n_iter": (isinstance(self.n_iter, integral) and self.n_iter >= 1, "a positive integer"),
+            "growth_threshold": (_real(self.growth_threshold) and self.growth_threshold >= 0,
+                                 ">= 0 (inf: no growth)"),
+            "n_iter": (integer(self.n_iter) and self.n_iter >= 1, "a positive integer"),
             "schedule": (self.schedule in ("pass", "sample"), "'pass' or 'sample'"),
             "new_error": (self.new_error in ("mean", "zero"), "'mean' or 'zero'"),
-            "max_nodes": (cap is None or isinstance(cap, integral) and cap >= n, "None or an integer >= initial_nodes"),
-            "h_cutoff": (isinstance(self.h_cutoff, real) and 0 <= self.h_cutoff < 1, "in [0, 1)"),
+            "max_nodes": (cap is None or integer(cap) and integer(n) and cap >= n,
+                          "None or an integer >= initial_nodes"),
+            "h_cutoff": (_real(self.h_cutoff) and 0 <= self.h_cutoff < 1, "in [0, 1)"),
             "engine": (self.engine in ENGINES, f"one of {ENGINES}"),
         }
         for name, (ok, what) in checks.items():
@@ -90,6 +91,17 @@ class GSOMConfig:
         if set(d) - set(cls.__dataclass_fields__):
             raise ValueError(f"unknown GSOM config keys: {sorted(set(d) - set(cls.__dataclass_fields__))}")
         return cls(**d)
+
+
+def _real(v) -> bool:
+    """A real number other than a bool that converts to a float (an int beyond 1e308 does not)."""
+    if not isinstance(v, numbers.Real) or isinstance(v, bool):
+        return False
+    try:
+        float(v)
+    except (OverflowError, ValueError, TypeError):
+        return False
+    return True
 
 
 @dataclass

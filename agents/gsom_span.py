@@ -30,7 +30,8 @@ search (cosines equal to ~1e-16) can resolve differently and the maps then part.
 
 The neighbourhood values h = exp(-d²/2σ²) (d: grid distance to the winner), with
 h < ``h_cutoff`` set to 0, are tabulated once per pass for every possible winner; a node
-with h = 0 gets a = 0 and stays exactly unchanged, as in the other engines.
+with h = 0 gets a = 0 and stays exactly unchanged, as in the other engines.  Their
+factor over one grid axis, :func:`gaussian_profile`, is shared with :mod:`agents.gsom`.
 """
 
 from __future__ import annotations
@@ -41,10 +42,28 @@ import numpy as np
 
 from .gsom_grid import grow_square_rows
 
-__all__ = ["SpanEngine"]
+__all__ = ["SpanEngine", "gaussian_profile"]
 
 _TINY = 1e-300
 _REFRESH = 128
+
+
+def gaussian_profile(k: np.ndarray, sigma: float) -> np.ndarray:
+    """exp(-k²/2σ²) over grid offsets ``k`` (float64): one axis of the separable h of Algorithm 1.
+
+    Once σ² is so small that -1/2σ² overflows or σ² underflows to 0 (σ ≲ 5e-155: a tiny
+    σ0 or τ1, or a long schedule) the formula would give NaN at k = 0 or divide by zero;
+    h is then its limit σ → 0: 1 at the winner (k = 0) and 0 elsewhere.  Any other σ:
+    the formula as it stands, bit for bit.
+    """
+    s2 = sigma * sigma
+    c = -0.5 / s2 if s2 > 0.0 else -math.inf
+    if c == -math.inf:
+        return (k == 0.0).astype(np.float64)
+    if c > -1e300:
+        return np.exp(k * k * c)
+    with np.errstate(over="ignore"):  # k²·c may overflow to -inf: h = 0 there, as it should be
+        return np.exp(k * k * c)
 
 
 class SpanEngine:
@@ -106,7 +125,7 @@ class SpanEngine:
             flat = (off[:, None, :, None] * (2 * s - 1) + off[None, :, None, :]).reshape(N, N)
             self._layout = (s, np.arange(1 - s, s, dtype=np.float64), flat, np.zeros((N, N, N + 1)))
         _, k, flat, U = self._layout
-        g = np.exp(k * k * (-0.5 / (sigma * sigma)))
+        g = gaussian_profile(k, sigma)
         H = np.multiply.outer(g, g).ravel()
         if self.h_cutoff > 0.0:
             H[H < self.h_cutoff] = 0.0

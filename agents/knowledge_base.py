@@ -33,23 +33,33 @@ File format (``.npz``, version :data:`FORMAT_VERSION`; written atomically throug
 ``seed``            str (decimal; seeds may exceed 64 bits)
 ================  ==========================================================
 
-Loading validates all of it and raises ``KnowledgeBaseError("<path>: <problem>")``.
+Loading validates all of it and raises ``KnowledgeBaseError("<path>: <problem>")`` (one
+line) for every file it cannot use: a missing path, a folder or other non-regular file,
+not a zip / ``.npz`` (empty, truncated, garbage, a plain ``.npy``), missing entries,
+entries that are not arrays or hold objects, wrong dtypes or shapes, an unknown
+``format_version``, sizes that disagree (``side``, ``nodes``, ``n_actions·n_features``),
+non-finite or overflowing nodes, negative errors, a bad config or seed.  It also
+removes stale temporary files of that path left by killed writers
+(:func:`agents.atomic_io.remove_stale_temps`).  :func:`file_problem` and
+:func:`task_vectors` are the checks the CLI applies to its weight files.
 """
 
 from __future__ import annotations
 
 import os
+import stat
 from dataclasses import asdict
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
-from .atomic_io import atomic_open
+from .atomic_io import atomic_open, remove_stale_temps
 from .gsom import GSOM, GSOMConfig, TrainLog
 from .similarity import cosine_to_rows, row_norms
 
-__all__ = ["FORMAT_VERSION", "KnowledgeBase", "KnowledgeBaseError", "QuantisationReport"]
+__all__ = ["FORMAT_VERSION", "KnowledgeBase", "KnowledgeBaseError", "QuantisationReport", "file_problem",
+           "task_vectors"]
 
 FORMAT_VERSION = 1
 _INT_KEYS = ("format_version", "side", "n_actions", "n_features", "n_tasks", "n_updates")
@@ -75,6 +85,60 @@ class QuantisationReport(NamedTuple):
 
 def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def file_problem(path: str | os.PathLike) -> str | None:
+    """Why ``path`` cannot be read as a regular file ("no such file", "is a folder, ..."), or None."""
+    try:
+        st = os.stat(path)
+    except (FileNotFoundError, NotADirectoryError):
+        return "no such file"
+    except (OSError, ValueError) as exc:  # a symlink loop, a name too long, no permission, a NUL byte
+        return f"cannot access: {getattr(exc, 'strerror', None) or _one_line(exc)}"
+    if stat.S_ISDIR(st.st_mode):
+        return "is a folder, not a regular file"
+    if not stat.S_ISREG(st.st_mode):
+        return "not a regular file"
+    return None
+
+
+def task_vectors(w, n_actions: int, n_features: int, what: str = "task weights") -> tuple[np.ndarray, bool]:
+    """Task weights ``w`` as (M, D) float64 rows and whether ``w`` was a single task.
+
+    Accepts (A, F), (D,), (M, D) and (M, A, F); refuses no vectors, non-finite values and
+    vectors whose |w|² overflows with :class:`KnowledgeBaseError` (``what`` starts the message).
+    """
+    try:
+        a = np.asarray(w, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise KnowledgeBaseError(f"{what} are not numbers: {_one_line(exc)}") from None
+    A, F, D = n_actions, n_features, n_actions * n_features
+    if a.ndim == 1 and a.shape[0] == D or a.ndim == 2 and a.shape == (A, F):
+        X, single = a.reshape(1, D), True
+    elif a.ndim == 2 and a.shape[1] == D or a.ndim == 3 and a.shape[1:] == (A, F):
+        X, single = a.reshape(a.shape[0], D), False
+    else:
+        raise KnowledgeBaseError(
+            f"{what} have shape {a.shape}; expected ({A}, {F}), ({D},), (M, {D}) or (M, {A}, {F})")
+    if X.shape[0] == 0:
+        raise KnowledgeBaseError(f"{what}: no vectors given")
+    if not np.isfinite(X).all():
+        bad = np.flatnonzero(~np.isfinite(X).all(axis=1)).tolist()
+        raise KnowledgeBaseError(
+            f"{what} contain non-finite values (divergent learning?) in vector(s) {_short_list(bad)}; refused")
+    if not _norms_finite(X):
+        raise KnowledgeBaseError(f"{what} are too large (|w|² overflows: divergent learning?); refused")
+    return np.ascontiguousarray(X), single
+
+
+def _norms_finite(X: np.ndarray) -> bool:
+    with np.errstate(over="ignore"):
+        return bool(np.isfinite(np.einsum("ij,ij->i", X, X)).all())
+
+
+def _short_list(idx: list[int], n: int = 10) -> str:
+    """``[1, 5, 7]``, or the first ``n`` and how many more (one short line for any count)."""
+    return str(idx) if len(idx) <= n else f"{str(idx[:n])[:-1]}, ... ({len(idx) - n} more)]"
 
 
 class KnowledgeBase:
@@ -152,26 +216,8 @@ class KnowledgeBase:
 
     # ------------------------------------------------------------------ inputs
     def _vectors(self, w, what: str = "task weights") -> tuple[np.ndarray, bool]:
-        """(M, D) float64 rows and whether ``w`` was a single task."""
-        a = np.asarray(w, dtype=np.float64)
-        A, F, D = self.n_actions, self.n_features, self.dim
-        if a.ndim == 1 and a.shape[0] == D or a.ndim == 2 and a.shape == (A, F):
-            X, single = a.reshape(1, D), True
-        elif a.ndim == 2 and a.shape[1] == D or a.ndim == 3 and a.shape[1:] == (A, F):
-            X, single = a.reshape(a.shape[0], D), False
-        else:
-            raise KnowledgeBaseError(
-                f"{what} have shape {a.shape}; expected ({A}, {F}), ({D},), (M, {D}) or (M, {A}, {F})")
-        if X.shape[0] == 0:
-            raise KnowledgeBaseError(f"{what}: no vectors given")
-        if not np.isfinite(X).all():
-            bad = np.flatnonzero(~np.isfinite(X).all(axis=1)).tolist()
-            raise KnowledgeBaseError(
-                f"{what} contain non-finite values (divergent learning?) in vector(s) {bad}; refused")
-        with np.errstate(over="ignore"):
-            if not np.isfinite(np.einsum("ij,ij->i", X, X)).all():
-                raise KnowledgeBaseError(f"{what} are too large (|w|² overflows: divergent learning?); refused")
-        return np.ascontiguousarray(X), single
+        """(M, D) float64 rows and whether ``w`` was a single task (:func:`task_vectors`)."""
+        return task_vectors(w, self.n_actions, self.n_features, what)
 
     # ------------------------------------------------------------------ training
     def _train(self, X: np.ndarray, progress: bool) -> TrainLog:
@@ -259,24 +305,32 @@ class KnowledgeBase:
         def fail(problem: str):
             raise KnowledgeBaseError(f"{p}: {problem}")
 
-        if not p.exists():
-            fail("no such file")
-        if not p.is_file():
-            fail("not a regular file")
+        remove_stale_temps(p)  # best effort: what killed saves of this path left behind
+        why = file_problem(p)
+        if why:
+            fail(why)
         try:
             z = np.load(p, allow_pickle=False)
-        except Exception as exc:  # not a zip / truncated / garbage
+        except PermissionError as exc:
+            fail(f"cannot read: {exc.strerror}")
+        except Exception as exc:  # not a zip / truncated / garbage / empty / pickled
             fail(f"not a readable .npz knowledge base (truncated or corrupt?): {_one_line(exc)}")
         if not isinstance(z, np.lib.npyio.NpzFile):
-            fail("is a plain .npy array, not a knowledge-base .npz")
+            if isinstance(z, np.ndarray):
+                fail("is a plain .npy array, not a knowledge-base .npz")
+            fail(f"not a knowledge-base .npz (np.load gave a {type(z).__name__})")
+        d = {}
         try:
             missing = [k for k in _KEYS if k not in z.files]
             if missing:
                 fail(f"missing key(s) {', '.join(missing)} (not a knowledge-base file?)")
-            try:
-                d = {k: z[k] for k in _KEYS}
-            except Exception as exc:
-                fail(f"corrupt entry (truncated file?): {_one_line(exc)}")
+            for k in _KEYS:
+                try:
+                    d[k] = z[k]
+                except Exception as exc:  # truncated / bad CRC / object array / absurd header (MemoryError)
+                    fail(f"entry {k!r} cannot be read (truncated or corrupt file?): {_one_line(exc)}")
+                if not isinstance(d[k], np.ndarray):
+                    fail(f"entry {k!r} is not a .npy array")
         finally:
             z.close()
         return cls._from_arrays(d, fail, fingerprint)
@@ -310,17 +364,26 @@ class KnowledgeBase:
             fail(f"errors have dtype {errors.dtype} shape {errors.shape}; expected float64 ({side * side},)")
         if not (np.isfinite(nodes).all() and np.isfinite(errors).all()):
             fail("nodes or errors contain non-finite values")
+        if not _norms_finite(nodes):
+            fail("nodes are too large (|w|² overflows)")
         if (errors < 0).any():
             fail("errors must be non-negative (Eq. 2 adds 1 - cos >= 0)")
         try:
-            config, seed = GSOMConfig.from_json(v["config"]), int(v["seed"])
-        except (ValueError, TypeError) as exc:
-            fail(f"bad GSOM config or seed: {_one_line(exc)}")
+            config = GSOMConfig.from_json(v["config"])
+        except (ValueError, TypeError, RecursionError) as exc:  # RecursionError: absurdly nested JSON
+            fail(f"bad GSOM config: {_one_line(exc)[:300]}")
+        try:
+            seed = int(v["seed"])
+        except ValueError as exc:
+            fail(f"bad seed: {_one_line(exc)[:300]}")
         if seed < 0:
             fail(f"seed must be non-negative, got {seed}")
-        kb = cls(A, F, v["fingerprint"], config, seed)
-        kb.n_tasks, kb.n_updates = v["n_tasks"], v["n_updates"]
-        if side:
-            kb._gsom = GSOM(nodes, config, errors=errors)
-            kb._set_cache()
+        try:
+            kb = cls(A, F, v["fingerprint"], config, seed)
+            kb.n_tasks, kb.n_updates = v["n_tasks"], v["n_updates"]
+            if side:
+                kb._gsom = GSOM(nodes, config, errors=errors)
+                kb._set_cache()
+        except (ValueError, MemoryError) as exc:  # e.g. n_actions·n_features too large for an empty map
+            fail(f"unusable knowledge base: {_one_line(exc)[:300]}")
         return kb

@@ -79,6 +79,7 @@ def write_figure(out: Path, name: str, fig, header: list[str], rows, summary: di
 
 
 def write_csv(path: Path, header: list[str], rows) -> None:
+    """A CSV of exactly the plotted data: floats at full precision (``repr``, round-trips bit for bit), atomically."""
     buf = io.StringIO()
     w = csv.writer(buf)
     w.writerow(header)

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import json
+import pickle
+import zipfile
 
 import numpy as np
 import pytest
 
+from agents.gsom import GSOMConfig
 from agents.knowledge_base import KnowledgeBase
-from evobot_sim.cli import main
+from evobot_sim.cli import build_parser, main
 
 A, F = 2, 12
 FAST = ["--n-iter", "120", "--tau1", str(120 / np.log(50)), "--tau2", "120"]
@@ -107,6 +110,167 @@ def test_info_on_a_truncated_file_and_fingerprint_mismatch(tmp_path, capsys):
     cut.write_bytes(kb_path.read_bytes()[:-200])
     code, _, err = run(capsys, "kb", "info", cut)
     assert code == 2 and str(cut) in err and len(err.strip().splitlines()) == 1
+
+
+# ---------------------------------------------------------------- malformed files through the CLI
+@pytest.fixture(scope="module")
+def good_kb(tmp_path_factory):
+    path = tmp_path_factory.mktemp("kb") / "good.npz"
+    kb = KnowledgeBase(A, F, config=GSOMConfig(n_iter=40, tau1=40 / np.log(50), tau2=40.0), seed=0)
+    kb.build(weights())
+    kb.save(path)
+    with np.load(path) as z:
+        return path, {k: z[k] for k in z.files}
+
+
+def _savez(path, arrays: dict) -> None:
+    with open(path, "wb") as fh:
+        np.savez(fh, **arrays)
+
+
+def _kb_with(**changes):
+    """A knowledge base file: the good one with entries changed (None: dropped)."""
+    def make(path, good):
+        d = {**good[1], **changes}
+        _savez(path, {k: v for k, v in d.items() if v is not None})
+    return make
+
+
+def _raw(data: bytes):
+    return lambda path, good: path.write_bytes(data)
+
+
+def _zip_of_junk(*names):
+    def make(path, good):
+        with zipfile.ZipFile(path, "w") as zf:
+            for k in names or good[1]:
+                zf.writestr(k + ".npy", b"not an npy member")
+    return make
+
+
+def _weights_npz(**arrays):
+    return lambda path, good: _savez(path, arrays)
+
+
+def _npy(path, arr) -> None:
+    with open(path, "wb") as fh:  # np.save(path) would add ".npy" to the name
+        np.save(fh, arr, allow_pickle=False)
+
+
+def _weights_npy(arr):
+    return lambda path, good: _npy(path, arr)
+
+
+NAN_W, INF_W, HUGE_W = weights(), weights(), weights()
+NAN_W[1, 0, 3] = np.nan
+INF_W[2, 1, 0] = -np.inf
+HUGE_W[0] *= 1e160
+
+# name -> (how the bad file is made, which command reads it, what the message says)
+BAD_KB = {
+    "garbage": (_raw(b"this is not a zip file\n" * 20), "readable"),
+    "empty file": (_raw(b""), "readable"),
+    "truncated": (lambda path, good: path.write_bytes(good[0].read_bytes()[: good[0].stat().st_size // 2]),
+                  "readable"),
+    "plain npy": (_weights_npy(np.ones(3)), "plain .npy"),
+    "pickle": (_raw(pickle.dumps({"nodes": [1.0]})), "readable"),
+    "zip of junk": (_zip_of_junk(), "not a .npy array"),
+    "missing nodes": (_kb_with(nodes=None), "missing key"),
+    "object entry": (lambda path, good: np.savez(path, **{**good[1], "config": np.array([{}], dtype=object)}),
+                     "cannot be read"),
+    "wrong node shape": (lambda path, good: _kb_with(nodes=good[1]["nodes"][:, :-1])(path, good), "nodes have"),
+    "int nodes": (lambda path, good: _kb_with(nodes=good[1]["nodes"].astype(np.int64))(path, good), "dtype"),
+    "float side": (_kb_with(side=np.float64(2.0)), "side must be an integer"),
+    "nan nodes": (lambda path, good: _kb_with(nodes=good[1]["nodes"] * np.nan)(path, good), "non-finite"),
+    "overflowing nodes": (lambda path, good: _kb_with(nodes=good[1]["nodes"] * 1e300)(path, good), "too large"),
+    "unknown version": (_kb_with(format_version=np.int64(99)), "unknown format version"),
+    "side vs nodes": (lambda path, good: _kb_with(side=good[1]["side"] + 1)(path, good), "nodes have"),
+    "n_actions*n_features": (_kb_with(n_actions=np.int64(A + 1)), "nodes have"),
+    "no tasks but nodes": (_kb_with(n_tasks=np.int64(0)), "inconsistent"),
+    "config not json": (_kb_with(config=np.str_("{not json")), "bad GSOM config"),
+    "config nested": (_kb_with(config=np.str_("[" * 100_000 + "]" * 100_000)), "bad GSOM config"),
+    "config value": (_kb_with(config=np.str_('{"sigma0": -1}')), "sigma0 must be"),
+    "seed": (_kb_with(seed=np.str_("twelve")), "bad seed"),
+}
+BAD_INPUTS = {
+    "nan weights": (_weights_npy(NAN_W), "non-finite"),
+    "inf weights (npz)": (_weights_npz(weights=INF_W), "non-finite"),
+    "overflowing weights": (_weights_npy(HUGE_W), "too large"),
+    "no tasks": (_weights_npy(np.zeros((0, A, F))), "non-empty"),
+    "no features": (_weights_npy(np.zeros((3, A, 0))), "non-empty"),
+    "4-d": (_weights_npy(np.zeros((1, 3, A, F))), "shape"),
+    "strings": (_weights_npy(np.array(["a", "b"])), "numeric"),
+    "bools": (_weights_npy(np.ones((3, A, F), dtype=bool)), "numeric"),
+    "float n_actions": (_weights_npz(weights=weights().reshape(3, -1), n_actions=np.float64(A)), "n_actions"),
+    "array n_actions": (_weights_npz(weights=weights().reshape(3, -1), n_actions=np.array([A, A])), "n_actions"),
+    "bytes fingerprint": (_weights_npz(weights=weights(), fingerprint=np.bytes_(b"ab")), "fingerprint"),
+    "two arrays": (_weights_npz(a=weights(), b=weights()), "--key"),
+    "object weights": (lambda path, good: np.savez(path, weights=np.array([None], dtype=object)), "cannot be read"),
+    "zip of junk": (_zip_of_junk("weights"), "not a .npy array"),
+    "garbage": (_raw(b"\x93NUMPY garbage"), "readable"),
+    "empty file": (_raw(b""), "readable"),
+}
+CASES = ([("info", name, *case) for name, case in BAD_KB.items()]
+         + [(cmd, name, *case) for cmd in ("build", "info --inputs") for name, case in BAD_INPUTS.items()])
+
+
+@pytest.mark.parametrize("command, name, make, expect", CASES, ids=[f"{c[0]}: {c[1]}" for c in CASES])
+def test_a_malformed_file_is_one_line_naming_it_and_is_left_untouched(tmp_path, capsys, good_kb, command, name,
+                                                                      make, expect):
+    bad, out = tmp_path / "bad.npz", tmp_path / "out.npz"
+    make(bad, good_kb)
+    before = bad.read_bytes()
+    src = tmp_path / "w.npy"
+    np.save(src, weights())
+    argv = {"info": ["kb", "info", bad],
+            "build": ["kb", "build", src, bad, "-o", out, *FAST],
+            "info --inputs": ["kb", "info", good_kb[0], "--inputs", bad]}[command]
+    code, stdout, err = run(capsys, *argv)
+    lines = err.strip().splitlines()
+    assert code == 2 and stdout == "", err
+    assert 1 <= len(lines) <= 3 and "Traceback" not in err
+    assert lines[0].startswith(f"evobot-sim: error: {bad}: ") and expect in lines[0], lines[0]
+    assert bad.read_bytes() == before and not out.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.npz", "w.npy"]
+
+
+@pytest.mark.parametrize("command", ["info", "build", "info --inputs"])
+def test_a_folder_or_a_missing_file_is_named(tmp_path, capsys, good_kb, command):
+    for bad, expect in ((tmp_path / "folder.npz", "is a folder"), (tmp_path / "missing.npz", "no such file")):
+        if expect == "is a folder":
+            bad.mkdir()
+        argv = {"info": ["kb", "info", bad], "build": ["kb", "build", bad, "-o", tmp_path / "out.npz"],
+                "info --inputs": ["kb", "info", good_kb[0], "--inputs", bad]}[command]
+        code, _, err = run(capsys, *argv)
+        assert code == 2 and err.startswith(f"evobot-sim: error: {bad}: {expect}") and "Traceback" not in err
+        assert len(err.strip().splitlines()) == 1 and not (tmp_path / "out.npz").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["folder.npz"] and not any((tmp_path / "folder.npz").iterdir())
+
+
+def test_build_refuses_a_folder_or_an_input_as_output_before_any_work(tmp_path, capsys, monkeypatch):
+    src = tmp_path / "w.npy"
+    np.save(src, weights())
+    before = src.read_bytes()
+    folder = tmp_path / "kb.npz"
+    folder.mkdir()
+    monkeypatch.setattr(KnowledgeBase, "build", lambda *a, **k: pytest.fail("trained before refusing -o"))
+    code, _, err = run(capsys, "kb", "build", src, "-o", folder)
+    assert code == 2 and str(folder) in err and len(err.strip().splitlines()) == 1
+    for out, expect in ((folder, "is a folder"), (src, "is also an input"), (src / "kb.npz", "is a file")):
+        args = build_parser().parse_args(["kb", "build", str(src), "-o", str(out)])
+        with pytest.raises(ValueError, match=expect) as ei:  # kb.py alone, without the CLI's check_args
+            args.func(args)
+        assert str(ei.value).startswith(f"{out}: ")
+    assert src.read_bytes() == before and not any(folder.iterdir())
+
+
+def test_build_with_an_underflowing_neighbourhood_finishes(tmp_path, capsys):
+    src = tmp_path / "w.npy"
+    np.save(src, weights())
+    for opts in (["--sigma0", "1e-300"], ["--tau1", "1e-300"], ["--n-iter", "400", "--tau1", "1"]):
+        code, _, err = run(capsys, "kb", "build", src, "-o", tmp_path / "kb.npz", "--json", *opts)
+        assert code == 0, err
+        assert np.isfinite(KnowledgeBase.load(tmp_path / "kb.npz").nodes).all()
 
 
 def test_bench_som_smoke(capsys):

@@ -156,6 +156,59 @@ def test_present_cutoff_leaves_far_nodes_bit_identical():
     np.testing.assert_allclose(g0.nodes, W0 + 0.5 * h[:, None] * (x - W0), atol=1e-14)
 
 
+# ---------------------------------------------------------------- σ² underflow
+@pytest.mark.parametrize("sigma", [6e-155, 1e-160, 1e-300, 0.0])  # 4·(-1/2σ²), -1/2σ² overflow; σ² = 0
+@pytest.mark.parametrize("h_cutoff", [1e-6, 0.0, 1e-310])  # 1e-310: 1/h_cutoff overflows
+def test_present_with_an_underflowed_sigma_moves_only_the_winner(sigma, h_cutoff):
+    W0 = np.random.default_rng(0).random((9, 5))
+    g = GSOM(W0, GSOMConfig(initial_nodes=9, h_cutoff=h_cutoff), rng=0)
+    x = W0[4] + 0.01
+    with np.errstate(divide="raise", over="raise", invalid="raise"):
+        win, _ = g.present(x, sigma=sigma, kappa=0.5)
+    others = np.arange(9) != win
+    assert win == 4 and np.array_equal(g.nodes[others], W0[others])
+    np.testing.assert_array_equal(g.nodes[win], W0[win] + 0.5 * (x - W0[win]))
+
+
+@pytest.mark.parametrize("engine", ["direct", "coef", "span"])
+@pytest.mark.parametrize("kw", [{"sigma0": 1e-300}, {"tau1": 1e-300}, {"tau1": 1e-300, "tau2": 1e-300},
+                                {"sigma0": 1e308}], ids=["sigma0", "tau1", "tau1+tau2", "huge-sigma0"])
+def test_training_with_a_vanishing_or_huge_neighbourhood_finishes(engine, kw):
+    X = two_blocks(4, M=4, D=10)
+    g = GSOM(np.random.default_rng(5).random((4, 10)), GSOMConfig(n_iter=30, engine=engine, **kw), rng=2)
+    with np.errstate(divide="raise", over="raise", invalid="raise"):
+        log = g.train(X)
+    assert len(log.n_nodes) == 30 and np.isfinite(g.nodes).all() and np.isfinite(g.errors).all()
+
+
+@pytest.mark.parametrize("engine", ["direct", "coef", "span"])
+def test_with_sigma_underflowed_one_draw_moves_only_its_winner(engine):
+    X = two_blocks(4, M=4, D=10)
+    W0 = np.random.default_rng(5).random((9, 10))
+    g = GSOM(W0, GSOMConfig(initial_nodes=9, sigma0=1e-300, n_iter=1, schedule="sample", engine=engine), rng=2)
+    g.train(X)
+    moved = np.flatnonzero((g.nodes != W0).any(axis=1))
+    assert moved.size == 1 and g.errors[moved[0]] > 0 and np.count_nonzero(g.errors) == 1
+
+
+@pytest.mark.parametrize("engine", ["direct", "coef", "span"])
+def test_a_long_schedule_trains_through_the_underflow_of_sigma(engine):
+    """σ = 50·e^-i: -1/2σ² overflows from i ≈ 359, σ² is 0 from i ≈ 376 (cf. N_iter ≈ 96,000 at τ1 = 255.6)."""
+    X = two_blocks(4, M=4, D=10)
+    cfg = GSOMConfig(n_iter=400, tau1=1.0, tau2=1e6, growth_threshold=math.inf, engine=engine)
+    g = GSOM(np.random.default_rng(5).random((4, 10)), cfg, rng=2)
+    with np.errstate(divide="raise", over="raise", invalid="raise"):
+        g.train(X)
+    assert np.isfinite(g.nodes).all()
+    late = GSOM(g.nodes, cfg, rng=3)  # past the underflow every draw moves its winner alone
+    before = late.nodes.copy()
+    for x in X:
+        win, _ = late.present(x, sigma=50.0 * math.exp(-399.0), kappa=0.1)
+        changed = np.flatnonzero((late.nodes != before).any(axis=1))
+        assert changed.tolist() in ([], [win])  # [] when x already equals its winner
+        before = late.nodes.copy()
+
+
 # ---------------------------------------------------------------- growth rule and Eq. 3
 @FAST
 @given(seed=st.integers(0, 2**16), M=st.integers(2, 8), D=st.integers(3, 12),
@@ -308,8 +361,14 @@ def test_config_validation_and_json_round_trip():
     assert GSOMConfig.from_json(cfg.to_json()) == cfg
     assert math.isclose(GSOMConfig().tau1, 1000 / math.log(50))
     for bad in ({"initial_nodes": 5}, {"sigma0": 0}, {"kappa0": 2}, {"schedule": "epoch"}, {"new_error": "x"},
-                {"max_nodes": 2}, {"h_cutoff": 1.0}, {"n_iter": 0}, {"growth_threshold": -1}):
-        with pytest.raises(ValueError):
+                {"max_nodes": 2}, {"h_cutoff": 1.0}, {"n_iter": 0}, {"growth_threshold": -1},
+                {"initial_nodes": 0}, {"initial_nodes": True}, {"initial_nodes": 4.0}, {"n_iter": True},
+                {"n_iter": 2.5}, {"sigma0": math.nan}, {"sigma0": math.inf}, {"sigma0": -1.0}, {"sigma0": "1"},
+                {"tau1": 0.0}, {"tau1": math.inf}, {"tau2": -5.0}, {"tau2": math.nan}, {"kappa0": 0.0},
+                {"kappa0": math.nan}, {"h_cutoff": -1e-9}, {"h_cutoff": math.nan}, {"growth_threshold": math.nan},
+                {"growth_threshold": -math.inf}, {"sigma0": 10**400}, {"max_nodes": 4.0}):
+        field = next(iter(bad))
+        with pytest.raises(ValueError, match=f"^{field} must be"):
             GSOMConfig(**bad)
     with pytest.raises(ValueError):
         GSOMConfig.from_json('{"bogus": 1}')

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 import os
+import subprocess
+import sys
 import zipfile
 
 import numpy as np
@@ -213,6 +215,13 @@ CORRUPTIONS = {
     "bad config": (lambda d: {**d, "config": np.str_('{"sigma0": -1}')}, "config"),
     "int nodes": (lambda d: {**d, "nodes": d["nodes"].astype(np.int64)}, "nodes have dtype"),
     "side not int": (lambda d: {**d, "side": np.float64(2.0)}, "side must be an integer"),
+    "overflowing nodes": (lambda d: {**d, "nodes": d["nodes"] * 1e300}, "too large"),
+    "nested config": (lambda d: {**d, "config": np.str_("[" * 100_000 + "]" * 100_000)}, "bad GSOM config"),
+    "huge config value": (lambda d: {**d, "config": np.str_('{"sigma0": 1' + "0" * 400 + "}")}, "sigma0 must be"),
+    "bool config value": (lambda d: {**d, "config": np.str_('{"n_iter": true}')}, "n_iter must be"),
+    "bad seed": (lambda d: {**d, "seed": np.str_("x")}, "bad seed"),
+    "object entry": (lambda d: {**d, "fingerprint": np.array(["a", None], dtype=object)}, "'fingerprint' cannot"),
+    "bytes config": (lambda d: {**d, "config": np.bytes_(b"{}")}, "config must be a string"),
 }
 
 
@@ -227,7 +236,8 @@ def test_each_corrupt_file_is_refused_with_the_path(tmp_path, name):
     assert msg.startswith(f"{p}: ") and expect in msg and "\n" not in msg
 
 
-@pytest.mark.parametrize("how", ["missing", "garbage", "truncated", "empty", "npy", "directory"])
+@pytest.mark.parametrize("how", ["missing", "garbage", "truncated", "empty", "npy", "directory", "zip of junk",
+                                 "symlink loop", "name too long", "below a file"])
 def test_unreadable_files_are_refused_with_the_path(tmp_path, how):
     good = tmp_path / "good.npz"
     make_kb(1).save(good)
@@ -242,9 +252,42 @@ def test_unreadable_files_are_refused_with_the_path(tmp_path, how):
         np.save(open(p, "wb"), np.ones(3))
     elif how == "directory":
         p.mkdir()
+    elif how == "zip of junk":
+        with zipfile.ZipFile(p, "w") as zf:
+            for k in kbmod._KEYS:
+                zf.writestr(k + ".npy", b"not an npy member")
+    elif how == "symlink loop":
+        p.symlink_to(p)
+    elif how == "name too long":
+        p = tmp_path / ("x" * 300 + ".npz")
+    elif how == "below a file":
+        p = good / "kb.npz"
     with pytest.raises(KnowledgeBaseError) as ei:
         KnowledgeBase.load(p)
     assert str(ei.value).startswith(f"{p}: ") and "\n" not in str(ei.value)
+
+
+def test_load_removes_the_temporary_files_killed_saves_of_that_path_left(tmp_path):
+    p = tmp_path / "kb.npz"
+    make_kb(1).save(p)
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()  # its PID is free now: a killed writer's
+    stale = tmp_path / f".kb.npz.{proc.pid}.{'a' * 12}.tmp"
+    other = tmp_path / f".other.npz.{proc.pid}.{'a' * 12}.tmp"
+    stale.write_bytes(b"PK half")
+    other.write_bytes(b"PK half")
+    assert KnowledgeBase.load(p).n_tasks == 1
+    assert not stale.exists() and other.exists()
+
+
+def test_task_vectors_name_what_they_check():
+    with pytest.raises(KnowledgeBaseError, match=r"^w\.npy: task weights contain non-finite .* \[0, 1, 2, 3, 4, 5, "
+                                                 r"6, 7, 8, 9, \.\.\. \(2 more\)\]; refused$"):
+        kbmod.task_vectors(np.full((12, A, F), np.nan), A, F, "w.npy: task weights")
+    with pytest.raises(KnowledgeBaseError, match="not numbers"):
+        kbmod.task_vectors([["a"]], A, F)
+    X, single = kbmod.task_vectors(np.ones((A, F)), A, F)
+    assert single and X.shape == (1, A * F)
 
 
 def test_fingerprint_mismatch_is_refused(tmp_path):

@@ -93,7 +93,7 @@ RULES = {
     "control_dt": _float(1e-3, 10.0), "cell": _float(1e-3, 100.0),
     "epsilon": _float(0.0, 1.0),
     "thresholds": _POS, "growth_threshold": _float(0.0),
-    "sigma0": _POS, "tau1": _POS, "kappa0": _POS, "tau2": _POS, "h_cutoff": _float(0.0, 1.0),
+    "sigma0": _POS, "tau1": _POS, "kappa0": _POS, "tau2": _POS, "h_cutoff": _float(0.0, 0.999999),
 }
 #: flags that name a folder to write (an existing file there is refused)
 OUT_DIRS = ("out", "report", "dir")

@@ -9,6 +9,11 @@
 ``kb info FILE [--inputs WEIGHTS] [--json]``
     grid, nodes, sizes, fingerprint, tasks, config; with ``--inputs``: each input's best
     cosine and winning node, and the mean quantisation error 1 - cos.
+
+A file that cannot be used (missing, a folder, not an ``.npy``/``.npz``, no or non-numeric
+weights, wrong shapes, non-finite or overflowing values, a malformed knowledge base) is
+refused with one line that starts with its path, ``<file>: <problem>`` (exit status 2,
+nothing written); so is an ``-o`` that is a folder or one of the inputs, before any work.
 """
 
 from __future__ import annotations
@@ -16,13 +21,14 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import time
 from pathlib import Path
 
 import numpy as np
 
 from agents.gsom import GSOMConfig
-from agents.knowledge_base import KnowledgeBase
+from agents.knowledge_base import KnowledgeBase, file_problem, task_vectors
 from evobot_sim.errors import InputError
 
 _CONFIG_OPTS = {  # option -> (GSOMConfig field, type)
@@ -64,49 +70,71 @@ def run(args) -> int:
     return {"build": _build, "info": _info}[args.kb_command](args)
 
 
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())[:300] or type(exc).__name__
+
+
 def _read_weights(path: Path, key: str | None) -> tuple[np.ndarray, dict]:
     """Weights array from an .npy/.npz and the metadata (n_actions, fingerprint) it carries."""
-    if not path.exists():
-        raise InputError(f"{path}: no such file")
-    if not path.is_file():
-        raise InputError(f"{path}: not a regular file")
+    why = file_problem(path)
+    if why:
+        raise InputError(f"{path}: {why}")
     try:
         z = np.load(path, allow_pickle=False)
-    except Exception as exc:
-        raise InputError(f"{path}: not a readable .npy/.npz file: {' '.join(str(exc).split())}") from None
+    except Exception as exc:  # empty, truncated, garbage, pickled, unreadable
+        raise InputError(f"{path}: not a readable .npy/.npz file: {_one_line(exc)}") from None
     if isinstance(z, np.ndarray):
         return z, {}
     with z:
         names = z.files
         name = key or ("weights" if "weights" in names else (names[0] if len(names) == 1 else None))
         if name is None or name not in names:
-            raise InputError(f"{path}: choose the weights array with --key (arrays: {', '.join(names)})")
-        try:
-            arr = z[name]
-            meta = {k: z[k].item() for k in ("n_actions", "fingerprint") if k in names and z[k].shape == ()}
-        except Exception as exc:
-            raise InputError(f"{path}: corrupt array {name!r}: {' '.join(str(exc).split())}") from None
+            raise InputError(f"{path}: choose the weights array with --key (arrays: {', '.join(names) or 'none'})")
+        arr = _entry(path, z, name)
+        meta = {}
+        for k in ("n_actions", "fingerprint"):
+            if k in names and k != name:
+                v = _entry(path, z, k)
+                if v.shape != ():
+                    raise InputError(f"{path}: entry {k!r} must be a scalar, got shape {v.shape}")
+                meta[k] = v.item()
+    n, fp = meta.get("n_actions"), meta.get("fingerprint")
+    if n is not None and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
+        raise InputError(f"{path}: entry 'n_actions' must be a positive integer, got {n!r}")
+    if fp is not None and not isinstance(fp, str):
+        raise InputError(f"{path}: entry 'fingerprint' must be a string, got {type(fp).__name__}")
     return arr, meta
 
 
+def _entry(path: Path, z, name: str) -> np.ndarray:
+    try:
+        v = z[name]
+    except Exception as exc:  # truncated, bad CRC, object array, absurd header (MemoryError)
+        raise InputError(f"{path}: entry {name!r} cannot be read (truncated or corrupt?): {_one_line(exc)}") from None
+    if not isinstance(v, np.ndarray):
+        raise InputError(f"{path}: entry {name!r} is not a .npy array")
+    return v
+
+
 def _as_tasks(path: Path, arr: np.ndarray, n_actions: int | None) -> np.ndarray:
-    """(M, A, F) float64 task weights."""
+    """(M, A, F) float64 task weights, all finite (else ``<path>: <problem>``)."""
     if arr.dtype.kind not in "fiu":
         raise InputError(f"{path}: weights must be numeric, got dtype {arr.dtype}")
-    arr = np.asarray(arr, dtype=np.float64)
     if arr.ndim == 3:
         if n_actions is not None and arr.shape[1] != n_actions:
-            raise InputError(f"{path}: weights have {arr.shape[1]} actions, --n-actions says {n_actions}")
-        return arr
-    if arr.ndim == 1:
-        arr = arr[None, :]
-    if arr.ndim != 2 or arr.shape[0] == 0:
-        raise InputError(f"{path}: weights must have shape (M, A, F), (M, D) or (D,), got {arr.shape}")
-    if n_actions is None:
-        raise InputError(f"{path}: weights of shape {arr.shape} need --n-actions to split D into A x F")
-    if n_actions < 1 or arr.shape[1] % n_actions:
-        raise InputError(f"{path}: D = {arr.shape[1]} is not divisible by n_actions = {n_actions}")
-    return arr.reshape(arr.shape[0], n_actions, arr.shape[1] // n_actions)
+            raise InputError(f"{path}: weights have {arr.shape[1]} actions, expected {n_actions}")
+    elif arr.ndim in (1, 2) and arr.size:
+        flat = arr if arr.ndim == 2 else arr[None, :]
+        if n_actions is None:
+            raise InputError(f"{path}: weights of shape {arr.shape} need --n-actions to split D into A x F")
+        if n_actions < 1 or flat.shape[1] % n_actions:
+            raise InputError(f"{path}: D = {flat.shape[1]} is not divisible by n_actions = {n_actions}")
+        arr = flat.reshape(flat.shape[0], n_actions, flat.shape[1] // n_actions)
+    if arr.ndim != 3 or arr.size == 0:
+        raise InputError(f"{path}: weights must be a non-empty array of shape (M, A, F), (M, D) or (D,), "
+                         f"got {arr.shape}")
+    M, A, F = arr.shape
+    return task_vectors(arr, A, F, f"{path}: task weights")[0].reshape(M, A, F)
 
 
 def _load_tasks(paths, key, n_actions, fingerprint) -> tuple[np.ndarray, str | None]:
@@ -132,17 +160,33 @@ def _config(args) -> GSOMConfig:
         raise InputError(f"bad GSOM option: {exc}") from None
 
 
+def _check_output(out: Path, inputs) -> None:
+    """Refuse ``-o`` before any work: a folder, below a file, or one of the inputs."""
+    if os.path.isdir(out):  # os.path: False, not an exception, for an unusable name
+        raise InputError(f"{out}: is a folder, not a file (-o names the knowledge-base file to write)")
+    above = next((q for q in out.parents if os.path.exists(q)), None)
+    if above is not None and not os.path.isdir(above):
+        raise InputError(f"{out}: cannot be written, {above} is a file, not a folder")
+    if os.path.exists(out) and any(os.path.exists(p) and os.path.samefile(out, p) for p in inputs):
+        raise InputError(f"{out}: is also an input, refusing to overwrite it")
+
+
 def _build(args) -> int:
+    _check_output(args.output, args.inputs)
+    config = _config(args)
     tasks, fp = _load_tasks(args.inputs, args.key, args.n_actions, args.fingerprint)
     M, A, F = tasks.shape
-    kb = KnowledgeBase(A, F, fp, _config(args), args.seed)
+    kb = KnowledgeBase(A, F, fp, config, args.seed)
     t0 = time.perf_counter()
     if args.online:
         logs = [kb.add_task(t, progress=args.progress) for t in tasks]
     else:
         logs = [kb.build(tasks, progress=args.progress)]
     seconds = time.perf_counter() - t0
-    kb.save(args.output)
+    try:
+        kb.save(args.output)
+    except OSError as exc:  # no space, no permission, a folder made meanwhile
+        raise InputError(f"{args.output}: cannot write: {exc.strerror or _one_line(exc)}") from None
     q = kb.quantisation_report(tasks)
     out = {"output": str(args.output), **kb.summary(), "mode": "online" if args.online else "build",
            "seconds": round(seconds, 3), "growth": [log.to_dict() for log in logs], "quantisation": q.to_dict()}

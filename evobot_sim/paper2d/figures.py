@@ -66,7 +66,7 @@ def fig_som_map(cfg: Paper2DConfig, out: str | Path, workers: int = 2, backend: 
     fig, ax = plots.plt.subplots(figsize=(4.8, 4.2))
     plots.som_map(ax, sims, side, names)
     ax.set_title(f"SOM after {len(names)} tasks, {cfg.features}: {side}x{side}", fontsize=9)
-    rows = [[i, i // side, i % side, names[int(sims[i].argmax())], round(float(sims[i].max()), 6),
+    rows = [[i, i // side, i % side, names[int(sims[i].argmax())], float(sims[i].max()),
              *np.round(sims[i], 6)] for i in range(len(nodes))]
     summary = {**_header(cfg, names, t0), "features": cfg.features, "side": side, "nodes": len(nodes),
                "kb_nodes_after_task_run0": dict(zip(names, m["kb_nodes"][:, 0].tolist())),
@@ -80,7 +80,7 @@ def _curve_rows(x, label, runs, axis: str = "episode"):
     with np.errstate(all="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # columns without data are NaN rows
         mu, sd = np.nanmean(runs, axis=0), np.nanstd(runs, axis=0)
-    return [[axis, int(x[e]), label, round(float(mu[e]), 6), round(float(sd[e]), 6), int(np.isfinite(runs[:, e]).sum())]
+    return [[axis, int(x[e]), label, float(mu[e]), float(sd[e]), int(np.isfinite(runs[:, e]).sum())]
             for e in range(len(x))]
 
 
@@ -162,7 +162,7 @@ def fig_advice(cfg: Paper2DConfig, out: str | Path, workers: int = 2, backend: s
            title=f"(b) winner index ({side}x{side} map)")
     for a in (a1, a2):
         a.title.set_fontsize(9)
-    rows = [[int(s), int(w), round(float(c), 6)] for s, w, c in zip(step, win, cos)]
+    rows = [[int(s), int(w), float(c)] for s, w, c in zip(step, win, cos)]
     q = max(1, len(cos) // 10)
     summary = {**_header(cfg, names, t0), "task": task, "position": k + 1, "map_side": side,
                "advised_steps": len(rows), "winner_rule": cfg.winner,
@@ -196,7 +196,7 @@ def fig_sweep(cfg: Paper2DConfig, out: str | Path, workers: int = 2, backend: st
                 fin = float(np.nanmean(ev[:, -max(1, cfg.episodes // 10):]))
                 stats.append((mu, hw))
                 b = behaviour(m, k)
-                rows.append([name, k + 1, e, s, round(mu, 4), round(hw, 4), round(fin, 4), ev.shape[0],
+                rows.append([name, k + 1, e, s, float(mu), float(hw), float(fin), ev.shape[0],
                              b["total_env_steps"], b["share_at_step_cap"], b.get("advice_differs_share", 0.0)])
             mu, hw = np.array(stats).T
             ax.errorbar(x + (j - (len(cfg.strategies) - 1) / 2) * width, mu, yerr=hw, fmt="o", ms=4, capsize=3,

@@ -302,7 +302,7 @@ def _plot(cfg, res, long_res, names):
             m, h = np.array([v[0] for v in mc]), np.nan_to_num(np.array([v[1] for v in mc]))
             a2.errorbar(x + (0.05 if rule == "zero" else -0.05), m, yerr=h, color=colours[rule], capsize=2,
                         ls="-" if rep == "onehot" else "--", marker="o", ms=3, label=f"{_LABEL[rep]}, {rule}")
-            rows += [["b", "task1_cos", rep, rule, "online", "mean", int(k + 1), round(float(m[k]), 6),
+            rows += [["b", "task1_cos", rep, rule, "online", "mean", int(k + 1), float(m[k]),
                       round(float(h[k]), 6)] for k in range(K)]
     a2.set(xlabel="tasks stored (task1 … task5 added one by one)", ylabel="best-node cosine of task 1",
            title="(b) how well the recycled map keeps task 1 (mean ± 95% CI)")
@@ -317,7 +317,7 @@ def _plot(cfg, res, long_res, names):
             for q, ls in (("task1_cos", "-"), ("mean_best_cos", "--")):
                 y = np.mean([r[f"online_{q}"] for r in long_res[rule]], axis=0)
                 a4.plot(np.arange(1, len(y) + 1), y, color=colours[rule], ls=ls, label=f"{rule}: {q}")
-                rows += [["d", q, "onehot", rule, "online", "mean", int(k + 1), round(float(v), 6), ""]
+                rows += [["d", q, "onehot", rule, "online", "mean", int(k + 1), float(v), ""]
                          for k, v in enumerate(y)]
     a3.axhline(cfg.max_nodes, color="gray", ls="--", lw=0.8)
     a3.set(xlabel="goal-disc tasks stored", ylabel="SOM nodes", yscale="log",

@@ -155,7 +155,7 @@ def fig_scaling(cfg: ScalingConfig, out: str | Path, workers: int = 2, backend: 
     for g, r in zip(cfg.thresholds, res):
         a1.plot(r["n_tasks"], r["n_nodes"], label=f"G_T = {g}")
         a2.plot(r["n_tasks"], r["n_nodes"] / r["n_tasks"], label=f"G_T = {g}")
-        rows += [[g, int(t), int(n), round(float(n) / t, 6)] for t, n in zip(r["n_tasks"], r["n_nodes"])]
+        rows += [[g, int(t), int(n), float(n) / t] for t, n in zip(r["n_tasks"], r["n_nodes"])]
         final[str(g)] = {"nodes": int(r["n_nodes"][-1]), "nodes_per_task": round(float(r["n_nodes"][-1] / r["n_tasks"][-1]), 4),
                          "kb_seconds": round(float(r["seconds"].sum()), 1),
                          "mean_best_cosine_of_stored_tasks": round(float(np.mean(r["best_cosine"])), 4),
@@ -191,7 +191,7 @@ def fig_growth(cfg: GrowthConfig, out: str | Path, **_ignored) -> dict:
         e, d = e_a_max(N, g), de_a_max_dN(N, g)
         a1.plot(N, e, label=f"G_T = {g}")
         a2.plot(N, d, label=f"G_T = {g}")
-        rows += [[g, int(n), round(float(x), 8), round(float(y), 8)] for n, x, y in zip(N, e, d)]
+        rows += [[g, int(n), float(x), float(y)] for n, x, y in zip(N, e, d)]
     a1.set(xlabel="N (nodes)", ylabel="e_a_max", title="(a) largest average error without growth")
     a2.set(xlabel="N (nodes)", ylabel="d e_a_max / dN", title="(b) its derivative", yscale="log")
     for a in (a1, a2):

@@ -224,8 +224,8 @@ def write_arena_report(checks: list[ArenaCheck], out: str | Path, min_count: int
         for i in range(ny):
             for j in range(nx):
                 v = c.grid_close[i, j]
-                rows.append([c.layout, round(j * c.cell_m, 6), round(i * c.cell_m, 6), c.cell_m,
-                             int(c.grid_count[i, j]), "" if not np.isfinite(v) else round(float(v), 5),
+                rows.append([c.layout, float(j * c.cell_m), float(i * c.cell_m), c.cell_m,
+                             int(c.grid_count[i, j]), "" if not np.isfinite(v) else float(v),
                              bool(np.isfinite(shown[i, j]))])
     axes[0, 0].set_ylabel("y (m)")
     fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, label="share of poses reading 'close' (<= 0.30 m)")

@@ -239,9 +239,9 @@ def source_policy_check(weights, names, arena="evobot", n_starts: int = 20, hori
                     "stored_beats_random": bool(d_lo > 0)}
         for pol, res in (("stored", s), ("random", r)):
             for i in range(len(res["reached"])):
-                episodes.append([n, pol, i, *np.round(res["start"][i], 4).tolist(), bool(res["reached"][i]),
-                                 int(res["steps"][i]), float(res["return"][i]), round(float(res["close_share"][i]), 4),
-                                 round(float(res["held_share"][i]), 4)])
+                episodes.append([n, pol, i, *res["start"][i].tolist(), bool(res["reached"][i]),
+                                 int(res["steps"][i]), float(res["return"][i]), float(res["close_share"][i]),
+                                 float(res["held_share"][i])])
     beating = [n for n in names if tasks[n]["stored_beats_random"]]
     out = {"check": "source_policy", "config": dataclasses.asdict(cfg), "horizon_steps": steps, "tasks": tasks,
            "beating": beating, "transfer_evaluable": bool(beating), "episodes": episodes}
