@@ -46,7 +46,7 @@ import stat
 from pathlib import Path
 from typing import IO, Iterator
 
-__all__ = ["atomic_open", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "remove_stale_temps"]
+__all__ = ["atomic_open", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "create_temp", "remove_stale_temps"]
 
 _NEW_TEMP = re.compile(r"([0-9]{1,10})\.[0-9a-f]{12}")  # the part between ".<name>." and ".tmp"
 _OLD_TEMP = re.compile(r"[a-z0-9_]{8}")  # tempfile.mkstemp's random part (before PIDs were recorded)
@@ -63,7 +63,7 @@ def atomic_open(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
     folder = path.parent if str(path.parent) else Path(".")
     folder.mkdir(parents=True, exist_ok=True)
     remove_stale_temps(path)
-    fd, tmp = _create_temp(folder, path.name)
+    fd, tmp = create_temp(folder, path.name)
     try:
         try:
             os.fchmod(fd, _mode_for(path))  # created 0600; keep the file's mode or honour the umask
@@ -88,10 +88,10 @@ def atomic_open(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
             os.close(dfd)
 
 
-def _create_temp(folder: Path, name: str) -> tuple[int, str]:
-    """A new, exclusively created ``.<name>.<pid>.<hex12>.tmp`` in ``folder`` (mode 0600)."""
+def create_temp(folder: Path, name: str, suffix: str = ".tmp") -> tuple[int, str]:
+    """A new, exclusively created ``.<name>.<pid>.<hex12><suffix>`` in ``folder`` (mode 0600): (fd, path)."""
     for _ in range(100):
-        tmp = os.path.join(folder, f".{name}.{os.getpid()}.{secrets.token_hex(6)}.tmp")
+        tmp = os.path.join(folder, f".{name}.{os.getpid()}.{secrets.token_hex(6)}{suffix}")
         try:
             return os.open(tmp, _FLAGS, 0o600), tmp
         except FileExistsError:
@@ -99,10 +99,12 @@ def _create_temp(folder: Path, name: str) -> tuple[int, str]:
     raise FileExistsError(f"{folder}: no free temporary file name for {name}")
 
 
-def remove_stale_temps(path: str | os.PathLike) -> list[Path]:
+def remove_stale_temps(path: str | os.PathLike, suffix: str = ".tmp") -> list[Path]:
     """Remove the temporary files of ``path`` left by dead writers (module docstring); returns them.
 
-    Best effort and cheap (one directory listing): never raises for I/O errors.
+    Best effort and cheap (one directory listing): never raises for I/O errors.  ``suffix``:
+    that of the temporary names (a writer that needs its own extension, e.g. ``.tmp.mp4``
+    for OpenCV's container choice, creates them with :func:`create_temp`).
     """
     path = Path(path)
     name = path.name
@@ -112,11 +114,11 @@ def remove_stale_temps(path: str | os.PathLike) -> list[Path]:
     prefix = f".{name}."
     removed: list[Path] = []
     try:
-        names = [n for n in os.listdir(folder) if n.startswith(prefix) and n.endswith(".tmp")]
+        names = [n for n in os.listdir(folder) if n.startswith(prefix) and n.endswith(suffix)]
     except (OSError, ValueError):
         return removed
     for n in names:
-        middle, tmp = n[len(prefix):-4], folder / n
+        middle, tmp = n[len(prefix):-len(suffix)], folder / n
         new = _NEW_TEMP.fullmatch(middle)
         try:
             if new:

@@ -111,6 +111,7 @@ def learn(env: TaskEnv, learner: ParallelQLambda, target: int, strategy: Explora
         d = strategy.select(q, learner.weights(target), phi, rng)
         rewards, reached = env.step(d.action)
         phi_next = env.features()
+        strategy.observe(phi, d.action, rewards[:, target], phi_next, reached[:, target])
         learner.update(phi, d.action, rewards, phi_next, reached, active=None if active.all() else active)
         total_steps += 1
 

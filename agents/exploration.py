@@ -12,6 +12,8 @@ Interface
     ``q`` (B, A) is the target task's Q at the current features ``phi`` (B, F).
 ``end_episode(returns, mask)``
     the (discounted) return of each finished episode; used by policy reuse.
+``observe(phi, actions, rewards, phi_next, done)``
+    every transition of the target task (a no-op here; see :mod:`agents.advice_selection`).
 
 Each :class:`Decision` says what the strategy did, per agent: the action, its source
 (``GREEDY``, ``RANDOM``, ``ADVICE`` or ``REUSE``), the SOM winner consulted (−1 if none)
@@ -95,6 +97,16 @@ class ExplorationStrategy:
 
     def end_episode(self, returns: np.ndarray, mask: np.ndarray | None = None) -> None:
         pass
+
+    def observe(self, phi: np.ndarray, actions: np.ndarray, rewards: np.ndarray, phi_next: np.ndarray,
+                done: np.ndarray) -> None:
+        """Called by :func:`agents.episodes.learn` after every environment step.
+
+        ``phi`` (B, F) and ``phi_next`` (B, F) are the features before and after the step,
+        ``actions`` (B,) the actions taken, ``rewards`` (B,) the *target task's* rewards and
+        ``done`` (B,) whether the step reached the target's goal.  Strategies that learn from
+        experience override it; the base class ignores it.
+        """
 
     def select(self, q: np.ndarray, W: np.ndarray, phi: np.ndarray, rng: np.random.Generator) -> Decision:
         B = q.shape[0]

@@ -24,8 +24,15 @@ features F_a.  Three encodings of F_a are offered:
     hash (collisions may then merge two active tiles into one bit).  Environment bits
     come first, as for "onehot".
 
-Layout of a feature vector: ``[env bits (n_env) | state block]`` — the authors' MATLAB
-code (``featsfromstate.m``) puts the environment bits first, and so do we.
+Layout of a feature vector: ``[env bits (n_env) | state block | gate block (n_gate)]`` —
+the authors' MATLAB code (``featsfromstate.m``) puts the environment bits first, and so do
+we.  The **gate block** (a deviation beyond the paper, issue 15; ``n_gate = 0`` in the
+paper's specs) is a one-hot of the safe-action gating pattern of the state — which of the
+robot's 3 IR sensors reads "close" (2³ = 8 patterns, index ``4·L + 2·C + R``).  Under
+safe-action gating an unsafe action does not move the robot (Section 4.2); the paper's
+features cannot tell a gated action from a safe one, so a frozen greedy policy can keep
+choosing a gated action.  With the gate block, Q(s, a) = w_a·φ(s) has one weight per
+(action, pattern): it can learn that an action is held under a pattern.
 
 Binning: bin ``k = floor((x - low) / (high - low) * bins)``, clipped to ``[0, bins-1]``;
 a periodic dimension (heading) wraps into ``[low, high)`` first.  (The authors' code
@@ -50,13 +57,20 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["Dimension", "FeatureSpec", "FEATURE_FORMAT_VERSION", "ROBOT_REPRESENTATIONS"]
+__all__ = ["Dimension", "FeatureSpec", "FEATURE_FORMAT_VERSION", "N_GATE_PATTERNS", "ROBOT_REPRESENTATIONS", "gate_pattern"]
 
 FEATURE_FORMAT_VERSION = 1
 _KINDS = ("onehot", "tabular", "tiles")
 _HASH_MULT = 2654435761  # Knuth's multiplicative hash constant (mod 2**32)
 #: the robot study's representations: the paper's separate bins, tile coding, tabular
-ROBOT_REPRESENTATIONS = ("bins", "tiles", "tabular")
+ROBOT_REPRESENTATIONS = ("bins", "tiles", "tabular", "bins_gate", "tiles_gate")
+N_GATE_PATTERNS = 8  #: (L, C, R) "close" patterns of the robot's 3 IR sensors
+
+
+def gate_pattern(close: Sequence[bool]) -> int:
+    """Index 4·L + 2·C + R of the (left, centre, right) "close" readings (the gate block's one-hot)."""
+    left, centre, right = close
+    return 4 * bool(left) + 2 * bool(centre) + bool(right)
 
 
 @dataclass(frozen=True)
@@ -103,6 +117,9 @@ class FeatureSpec:
     hash_size : int
         "tiles" only: 0 for no hashing, else the number of state features the tile
         indices are hashed into.
+    n_gate : int
+        Gating-pattern indicators appended after the state block (0, or
+        :data:`N_GATE_PATTERNS`; not for "tabular").
     """
 
     dims: tuple[Dimension, ...]
@@ -110,6 +127,7 @@ class FeatureSpec:
     kind: str = "onehot"
     n_tilings: int = 1
     hash_size: int = 0
+    n_gate: int = 0
     _offsets: tuple[int, ...] = field(init=False, repr=False, compare=False)
     _tiles: tuple = field(init=False, repr=False, compare=False)
     _bins: tuple = field(init=False, repr=False, compare=False)
@@ -128,6 +146,8 @@ class FeatureSpec:
             raise ValueError(f"n_tilings must be a positive integer, got {self.n_tilings}")
         if int(self.hash_size) != self.hash_size or self.hash_size < 0:
             raise ValueError(f"hash_size must be a non-negative integer, got {self.hash_size}")
+        if int(self.n_gate) != self.n_gate or self.n_gate < 0 or (self.n_gate and self.kind == "tabular"):
+            raise ValueError(f"n_gate must be a non-negative integer (0 for 'tabular'), got {self.n_gate}")
         tiles = ()
         if self.kind == "onehot":
             offs, o = [], self.n_env
@@ -175,7 +195,12 @@ class FeatureSpec:
     @property
     def n_features(self) -> int:
         """Total length of a feature vector."""
-        return self.n_state + (0 if self.kind == "tabular" else self.n_env)
+        return self.n_state + (0 if self.kind == "tabular" else self.n_env) + int(self.n_gate)
+
+    @property
+    def gate_offset(self) -> int:
+        """Index of the first gate feature (the gate block ends the vector)."""
+        return self.n_features - int(self.n_gate)
 
     # ------------------------------------------------------------------ encoding
     def active_indices(self, states: np.ndarray) -> np.ndarray:
@@ -252,11 +277,13 @@ class FeatureSpec:
             cell = cell * d.bins + k
         return [cell]
 
-    def encode_batch(self, states: np.ndarray, env: np.ndarray | None = None, out: np.ndarray | None = None) -> np.ndarray:
+    def encode_batch(self, states: np.ndarray, env: np.ndarray | None = None, out: np.ndarray | None = None,
+                     gate: np.ndarray | None = None) -> np.ndarray:
         """Binary feature matrix (B, n_features), float64.
 
         ``env`` is (B, n_env) of 0/1 values (ignored for "tabular").  ``out`` may be a
-        preallocated array to fill in place.
+        preallocated array to fill in place.  ``gate`` (B,) the gating-pattern index of
+        each state (:func:`gate_pattern`), required when ``n_gate > 0``.
         """
         idx = self.active_indices(states)
         B = idx.shape[0]
@@ -272,12 +299,20 @@ class FeatureSpec:
             if E.shape != (B, self.n_env):
                 raise ValueError(f"env must have shape ({B}, {self.n_env}), got {E.shape}")
             out[:, : self.n_env] = E
+        if self.n_gate:
+            if gate is None:
+                raise ValueError(f"this spec has {self.n_gate} gate features: pass gate")
+            g = np.atleast_1d(np.asarray(gate, dtype=np.int64))
+            if g.shape != (B,) or ((g < 0) | (g >= self.n_gate)).any():
+                raise ValueError(f"gate must be {B} pattern indices in [0, {self.n_gate}), got {g.tolist()}")
+            out[np.arange(B), self.gate_offset + g] = 1.0
         return out
 
-    def encode(self, state: np.ndarray, env: np.ndarray | None = None) -> np.ndarray:
-        """Feature vector (n_features,) of one state."""
+    def encode(self, state: np.ndarray, env: np.ndarray | None = None, gate: int | None = None) -> np.ndarray:
+        """Feature vector (n_features,) of one state (``gate``: its gating-pattern index, if ``n_gate``)."""
         E = None if env is None else np.asarray(env, dtype=np.float64)[None, :]
-        return self.encode_batch(np.asarray(state, dtype=np.float64)[None, :], E)[0]
+        G = None if gate is None else np.array([gate])
+        return self.encode_batch(np.asarray(state, dtype=np.float64)[None, :], E, gate=G)[0]
 
     # ------------------------------------------------------------------ identity
     def to_dict(self) -> dict:
@@ -290,6 +325,9 @@ class FeatureSpec:
         if self.kind == "tiles":  # only here: the onehot/tabular fingerprints stay what they were
             d.update({"n_tilings": int(self.n_tilings), "hash_size": int(self.hash_size),
                       "offsets": "asymmetric (1, 3, 5, ...) / n_tilings, Sutton & Barto 9.5.4"})
+        if self.n_gate:  # likewise: specs without a gate block keep their fingerprints
+            d["n_gate"] = int(self.n_gate)
+            d["gate"] = "one-hot of the (L, C, R) close pattern, index 4L + 2C + R, after the state block"
         return d
 
     @classmethod
@@ -297,7 +335,8 @@ class FeatureSpec:
         if d.get("format") != FEATURE_FORMAT_VERSION:
             raise ValueError(f"unknown feature-spec format {d.get('format')!r}")
         return cls(dims=tuple(Dimension(**x) for x in d["dims"]), n_env=int(d["n_env"]), kind=d["kind"],
-                   n_tilings=int(d.get("n_tilings", 1)), hash_size=int(d.get("hash_size", 0)))
+                   n_tilings=int(d.get("n_tilings", 1)), hash_size=int(d.get("hash_size", 0)),
+                   n_gate=int(d.get("n_gate", 0)))
 
     @property
     def fingerprint(self) -> str:
@@ -366,7 +405,13 @@ class FeatureSpec:
 
     @classmethod
     def robot(cls, representation: str = "bins", size: float = 1.8, n_env: int = 3) -> "FeatureSpec":
-        """The robot spec of a representation: "bins" (:meth:`paper_robot`), "tiles", "tabular"."""
+        """The robot spec of a representation: "bins" (:meth:`paper_robot`), "tiles", "tabular";
+        "bins_gate" / "tiles_gate": the same with the gate block (8 gating-pattern indicators) appended."""
+        if representation in ("bins_gate", "tiles_gate"):
+            import dataclasses
+
+            base = cls.robot(representation[:-5], size=size, n_env=n_env)
+            return dataclasses.replace(base, n_gate=N_GATE_PATTERNS)
         if representation == "bins":
             return cls.paper_robot(size=size, n_env=n_env)
         if representation == "tiles":

@@ -30,6 +30,7 @@ COMMAND_MODULES = [
     "evobot_sim.commands.calibrate",
     "evobot_sim.commands.check",
     "evobot_sim.commands.ablation",
+    "evobot_sim.commands.source_grid",
 ]
 
 

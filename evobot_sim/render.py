@@ -26,13 +26,13 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
+from agents.atomic_io import create_temp, remove_stale_temps
 from arena.layout import Circle, Layout
 
 __all__ = ["CAMERA_HEIGHT_M", "Overlay", "TopView", "Mp4Writer", "encode_png", "ray_colour"]
@@ -244,7 +244,8 @@ class Mp4Writer:
 
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp.mp4", dir=self.path.parent)
+        remove_stale_temps(self.path, ".tmp.mp4")  # a killed render's leftovers (agents.atomic_io)
+        fd, tmp = create_temp(self.path.parent, self.path.name, ".tmp.mp4")  # OpenCV picks the container by suffix
         os.close(fd)
         self._tmp = Path(tmp)
         self.size = (int(size[0]), int(size[1]))

@@ -17,7 +17,7 @@ import numpy as np
 from agents.atomic_io import atomic_write_json, atomic_write_text
 from evobot_sim import plots
 
-__all__ = ["mean_ci95", "paired_auc", "versions", "write_csv", "write_figure", "write_summary"]
+__all__ = ["mean_ci95", "paired_auc", "welch_ci95", "versions", "write_csv", "write_figure", "write_summary"]
 
 # two-sided 95% Student-t critical values for n-1 degrees of freedom (n = 2..30), else normal
 _T95 = [12.71, 4.30, 3.18, 2.78, 2.57, 2.45, 2.36, 2.31, 2.26, 2.23, 2.20, 2.18, 2.16, 2.14, 2.13, 2.12, 2.11, 2.10,
@@ -45,6 +45,17 @@ def versions() -> dict:
     return out
 
 
+def welch_ci95(xa: np.ndarray, xb: np.ndarray) -> float:
+    """Half-width of the 95 % Welch t interval of mean(xa) - mean(xb) (independent samples; NaN if n < 2)."""
+    xa, xb = np.asarray(xa, float), np.asarray(xb, float)
+    if len(xa) > 1 and len(xb) > 1:
+        va, vb = xa.var(ddof=1) / len(xa), xb.var(ddof=1) / len(xb)
+        df = (va + vb) ** 2 / max(va**2 / (len(xa) - 1) + vb**2 / (len(xb) - 1), 1e-300)
+        t = _T95[min(int(df), len(_T95)) - 1] if df >= 1 and int(df) - 1 < len(_T95) else 1.96
+        return float(t * np.sqrt(va + vb))
+    return float("nan")
+
+
 def paired_auc(a: np.ndarray, b: np.ndarray) -> dict:
     """Area under the evaluation curve (mean over episodes) per run, for two (runs, episodes) arrays.
 
@@ -56,13 +67,7 @@ def paired_auc(a: np.ndarray, b: np.ndarray) -> dict:
     xa, xb = xa[np.isfinite(xa)], xb[np.isfinite(xb)]
     ma, ha = mean_ci95(xa)
     mb, hb = mean_ci95(xb)
-    if len(xa) > 1 and len(xb) > 1:
-        va, vb = xa.var(ddof=1) / len(xa), xb.var(ddof=1) / len(xb)
-        df = (va + vb) ** 2 / max(va**2 / (len(xa) - 1) + vb**2 / (len(xb) - 1), 1e-300)
-        t = _T95[min(int(df), len(_T95)) - 1] if df >= 1 and int(df) - 1 < len(_T95) else 1.96
-        hw = float(t * np.sqrt(va + vb))
-    else:
-        hw = float("nan")
+    hw = welch_ci95(xa, xb)
     return {"auc_a": round(ma, 3), "ci95_a": round(ha, 3), "auc_b": round(mb, 3), "ci95_b": round(hb, 3),
             "diff": round(ma - mb, 3), "diff_ci95": round(hw, 3), "n_a": int(len(xa)), "n_b": int(len(xb))}
 

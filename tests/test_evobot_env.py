@@ -18,12 +18,13 @@ from evobot_sim.cli import main
 from evobot_sim.robot.drive import Action
 from evobot_sim.envs.evobot import EvoBotEnv
 from evobot_sim.errors import InputError
+from agents.features import gate_pattern
 from evobot_sim.robot.gating import CLOSE_RANGE_M
 
 S, CL, CR, SL, SR = (Action.STRAIGHT, Action.CURVE_LEFT, Action.CURVE_RIGHT,
                      Action.SPIN_LEFT, Action.SPIN_RIGHT)
 INFO_KEYS = {"pose", "estimate", "covariance", "ir_ranges", "ir_detected", "close", "safe_mask",
-             "held", "env_bits", "features", "task_rewards", "task_reached", "time_s"}
+             "held", "env_bits", "gate_pattern", "features", "task_rewards", "task_reached", "time_s"}
 
 
 @pytest.fixture(scope="module")
@@ -73,12 +74,14 @@ def test_info_and_observation(env):
     assert P.shape == (3, 3) and np.allclose(P, P.T) and np.linalg.eigvalsh(P).min() > 0
     assert info["ir_ranges"].shape == (3,) and info["safe_mask"].dtype == bool
     np.testing.assert_array_equal(info["features"], env.feature_spec.encode(est, info["env_bits"]))
+    close = info["ir_ranges"] <= CLOSE_RANGE_M
+    assert info["gate_pattern"] == 4 * close[0] + 2 * close[1] + close[2]
     assert info["features"].sum() == 3 + info["env_bits"].sum()
     assert info["task_rewards"].shape == info["task_reached"].shape == (6,)
     assert info["time_s"] == pytest.approx(4 / 3)
 
 
-@pytest.fixture(scope="module", params=["bins", "tiles", "tabular"])
+@pytest.fixture(scope="module", params=["bins", "tiles", "tabular", "bins_gate"])
 def any_env(request, env):
     if request.param == "bins":
         yield env
@@ -104,7 +107,8 @@ def test_fast_features_and_bits_equal_the_reference_encoders(any_env):
         env._read(env._pose)
         bits = in_circles(x[None, :2], L.stimulus_centers, L.stimulus_radii)[0]
         np.testing.assert_array_equal(env._bits, bits)
-        np.testing.assert_array_equal(env._features(), env.feature_spec.encode(x, bits))
+        gate = env._gate if env.feature_spec.n_gate else None
+        np.testing.assert_array_equal(env._features(), env.feature_spec.encode(x, bits, gate))
 
 
 def test_observations_and_info_never_alias_the_state(env):
@@ -308,6 +312,7 @@ class _PlainEvoBotEnv(EvoBotEnv):
         self._p_ranges, self._p_detected = r.ranges, r.detected
         self._p_close = bool((r.ranges <= CLOSE_RANGE_M).any())
         self._p_mask = safe_mask(np.where(r.ranges <= CLOSE_RANGE_M, 0.0, 1.0))
+        self._p_gate = gate_pattern(r.ranges <= CLOSE_RANGE_M)
         self._p_pose = pose
         self._p_at = self._est.ekf.pose if self.goal_source == "estimate" else pose
         L = self.layout
@@ -321,8 +326,9 @@ class _PlainEvoBotEnv(EvoBotEnv):
         return o, {"pose": self._p_pose.copy(), "estimate": est.pose, "covariance": est.cov,
                    "ir_ranges": self._p_ranges.copy(), "ir_detected": self._p_detected.copy(),
                    "close": self._p_close, "safe_mask": self._p_mask.copy(), "held": bool(held),
-                   "env_bits": self._p_bits.copy(),
-                   "features": self.feature_spec.encode(est.pose, self._p_bits),
+                   "env_bits": self._p_bits.copy(), "gate_pattern": self._p_gate,
+                   "features": self.feature_spec.encode(est.pose, self._p_bits,
+                                                        self._p_gate if self.feature_spec.n_gate else None),
                    "task_rewards": rewards[k:].copy(), "task_reached": reached[k:].copy(),
                    "time_s": self._steps * self.timing.control_dt}
 
@@ -394,8 +400,9 @@ def _assert_same(a, b, where):
 
 @pytest.mark.parametrize("kw", [dict(), dict(goal_source="true", representation="tiles", task=None),
                                 dict(representation="tabular", terminate_on_goal=False),
-                                dict(localization_profile="evobot", terminate_on_goal=False)],
-                         ids=["estimate-bins", "true-tiles-no-task", "tabular", "evobot-profile"])
+                                dict(localization_profile="evobot", terminate_on_goal=False),
+                                dict(representation="bins_gate")],
+                         ids=["estimate-bins", "true-tiles-no-task", "tabular", "evobot-profile", "bins-gate"])
 def test_step_equals_the_plain_form_bit_for_bit(kw):
     s1 = (0.45, 0.45)
     with EvoBotEnv(physics="fast", **kw) as fast, _PlainEvoBotEnv(physics="fast", **kw) as plain:

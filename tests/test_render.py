@@ -154,3 +154,21 @@ def test_mp4_writer_leaves_nothing_behind_on_failure(tmp_path):
         with Mp4Writer(dest, 3, (320, 240)) as w:
             w.write(np.zeros((10, 10, 3), np.uint8))
     assert list(tmp_path.iterdir()) == []
+
+
+def test_mp4_writer_removes_a_killed_renders_temp_file(tmp_path):
+    """A render killed mid-write leaves .run.mp4.<pid>.<hex>.tmp.mp4; the next render of that file removes it."""
+    import subprocess
+    import sys
+
+    import numpy as np
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    stale = tmp_path / f".run.mp4.{int(dead.stdout)}.0123456789ab.tmp.mp4"
+    stale.write_bytes(b"half a video")
+    other = tmp_path / ".other.mp4.1.0123456789ab.tmp.mp4"  # another target's: kept
+    other.write_bytes(b"x")
+    with Mp4Writer(tmp_path / "run.mp4", 3, (64, 48)) as w:
+        w.write(np.zeros((48, 64, 3), np.uint8))
+    assert not stale.exists() and other.exists() and (tmp_path / "run.mp4").stat().st_size > 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".other.mp4.1.0123456789ab.tmp.mp4", "run.mp4"]

@@ -1,5 +1,6 @@
 """agents/features.py: conjunctive tile coding ("tiles", S&B §9.5.4) and the robot's three representations."""
 
+import itertools
 import math
 
 import numpy as np
@@ -21,7 +22,7 @@ def test_the_robot_specs_have_their_documented_sizes():
     assert FeatureSpec.robot_tabular().n_features == 18 * 18 * 8
     assert FeatureSpec.robot("bins") == FeatureSpec.paper_robot()
     sizes = {r: FeatureSpec.robot(r).n_features for r in ROBOT_REPRESENTATIONS}
-    assert sizes == {"bins": 803, "tiles": 7747, "tabular": 2592}
+    assert sizes == {"bins": 803, "tiles": 7747, "tabular": 2592, "bins_gate": 811, "tiles_gate": 7755}
     with pytest.raises(ValueError, match="representation"):
         FeatureSpec.robot("rbf")
 
@@ -115,3 +116,24 @@ def test_fingerprint_distinguishes_the_tile_parameters_and_round_trips():
 def test_bad_tile_parameters_are_refused(bad):
     with pytest.raises(ValueError):
         FeatureSpec((Dimension("x", 0, 1, 4),), **bad)
+
+
+def test_gate_block_appends_one_hot_of_the_close_pattern_and_keeps_old_fingerprints():
+    from agents.features import N_GATE_PATTERNS, gate_pattern
+
+    bins, gated = FeatureSpec.robot("bins"), FeatureSpec.robot("bins_gate")
+    assert gated.n_features == bins.n_features + N_GATE_PATTERNS == 811
+    assert FeatureSpec.robot("tiles_gate").n_features == 7755
+    assert bins.fingerprint == "990267a161b23d61"  # unchanged by the gate block's introduction
+    assert gated.fingerprint != bins.fingerprint and FeatureSpec.from_dict(gated.to_dict()) == gated
+    x, bits = np.array([0.4, 1.2, 0.3]), np.array([1.0, 0.0, 0.0])
+    for close in itertools.product((False, True), repeat=3):
+        g = gate_pattern(close)
+        f = gated.encode(x, bits, g)
+        np.testing.assert_array_equal(f[:803], bins.encode(x, bits))
+        assert f[803:].sum() == 1 and f[803 + g] == 1
+    assert len({gate_pattern(c) for c in itertools.product((0, 1), repeat=3)}) == 8
+    with pytest.raises(ValueError, match="gate"):
+        gated.encode(x, bits)
+    with pytest.raises(ValueError, match="n_gate"):
+        FeatureSpec.robot("tabular").__class__(FeatureSpec.robot("tabular").dims, kind="tabular", n_gate=8)

@@ -19,7 +19,7 @@ from dataclasses import replace
 from agents.features import ROBOT_REPRESENTATIONS
 
 from evobot_sim.errors import InputError
-from evobot_sim.studies.robot_study import STRATEGIES
+from evobot_sim.studies.robot_study import SOURCE_LEARNERS, STRATEGIES
 
 FULL = dict(targets=("T1", "T2", "T3"), budgets_s=(300.0, 1800.0))
 
@@ -38,6 +38,8 @@ def register(sub) -> None:
     p.add_argument("--explore-s", type=float, default=None, help="exploration per cell (paper: 3600)")
     p.add_argument("--physics", choices=("default", "fast"), default=None)
     p.add_argument("--source-starts", type=int, default=None)
+    p.add_argument("--source-learner", choices=SOURCE_LEARNERS, default=None,
+                   help="how each cell learns its sources: 'online' Q(lambda) (the paper) or 'fqi'")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--backend", choices=("process", "ray"), default="process")
@@ -53,7 +55,7 @@ def run(args) -> int:
         raise InputError(f"--workers must be >= 1, got {args.workers}")
     over = {"representations": args.representations, "arenas": args.arenas, "strategies": args.strategies,
             "targets": args.targets, "budgets_s": args.budgets, "runs": args.runs, "explore_s": args.explore_s,
-            "physics": args.physics, "source_starts": args.source_starts}
+            "physics": args.physics, "source_starts": args.source_starts, "source_learner": args.source_learner}
     kw = dict(FULL) if args.full else {}
     kw.update({k: tuple(v) if isinstance(v, list) else v for k, v in over.items() if v is not None})
     try:

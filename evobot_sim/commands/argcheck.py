@@ -82,7 +82,7 @@ RULES = {
     "seed": _int(0, _MAX_SEED),
     "workers": _int(1, 256), "runs": _int(1, 10_000), "episodes": _int(1, 10**6), "max_steps": _int(1, 10**8),
     "steps": _int(1, 10**7), "repeat": _int(1, 10_000), "frames": _int(0, 10_000), "poses": _int(1, 10**7),
-    "starts": _int(1, 100_000), "source_starts": _int(1, 100_000), "tasks": _int(1, 10**6), "seeds": _COUNT,
+    "starts": _int(1, 100_000), "source_starts": _int(1, 100_000), "tasks": _int(1, 10**6), "seeds": _int(1, 1000),
     "long_seeds": _COUNT, "long_tasks": _COUNT, "max_nodes": _int(1, 10**6), "bins": _int(1, 10_000),
     "source_episodes": _COUNT, "drift_seeds": _int(1, 1000), "width": _int(16, 4096), "height": _int(16, 4096),
     "dim": _int(1, 10**7), "samples": _COUNT, "iterations": _COUNT, "passes": _COUNT, "grids": _int(1, 1000),

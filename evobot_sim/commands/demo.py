@@ -6,14 +6,18 @@ learns the targets T1–T3 with SOM advice and with ε-greedy exploration (ε = 
 folder gets the clusters map, the knowledge-base map, returns per target × strategy with
 95% CIs, learning curves, a short mp4 and frames, runs.csv and summary.json.
 
-``demo`` is a reduced scale that finishes in about two minutes on 2 cores (30 min of
-exploration, 4 runs of 300 s per target × strategy, the "fast" physics profile);
-``study`` defaults to the paper's scale (1 h, 10 runs, default physics); ``--kb FILE``
-adds the new source tasks to a saved knowledge base (continual learning across studies;
-its feature fingerprint must be that of ``--representation``).  ``--representation``
-picks the state features: "bins" (the paper's 803, default), "tiles" (conjunctive tile
-coding, 7,747) or "tabular" (2,592 cells).  ``study --strategies`` adds the optional
-zero-initialised controls ``epsilon_greedy_zero`` and ``som_advice_zero``.
+``demo`` is a reduced scale (30 min of exploration, 4 runs of 300 s per target × arm, the
+"fast" physics profile) in two configurations side by side, about 5 minutes on 2 cores:
+``paper`` (sources by online Q(λ) on the paper's 803 features) and ``working`` (sources by
+fitted Q iteration on tile coding with the gating pattern, ``tiles_gate``), each with the
+controls of issue 15 (greedy, every fixed source, an unrelated knowledge base, TD-selected
+advice); ``--representation`` / ``--source-learner`` run one configuration instead.
+``study`` defaults to the paper's scale (1 h, 10 runs, default physics) and configuration;
+``--kb FILE`` adds the new source tasks to a saved knowledge base (continual learning
+across studies; its feature fingerprint must be that of ``--representation``).
+``--representation`` picks the state features: "bins" (the paper's 803, default), "tiles"
+(conjunctive tile coding, 7,747), "tabular" (2,592 cells), "bins_gate" / "tiles_gate" (with
+the 8 gating-pattern indicators).  ``study --strategies`` adds the optional controls.
 The paper's 2D simulation study is ``evobot-sim paper2d``.
 """
 
@@ -25,9 +29,8 @@ from dataclasses import replace
 
 from agents.features import ROBOT_REPRESENTATIONS
 
-from evobot_sim.errors import InputError
 from evobot_sim.studies import source_check
-from evobot_sim.studies.robot_study import DEFAULT_STRATEGIES, STRATEGIES
+from evobot_sim.studies.robot_study import DEFAULT_STRATEGIES, SOURCE_LEARNERS, STRATEGIES
 
 DEMO = dict(explore_s=1800.0, runs=4, run_s=300.0, physics="fast", source_starts=10, arena_poses=2000)
 
@@ -41,8 +44,12 @@ def _add_common(p) -> None:
     p.add_argument("--kb", default=None, help="start from this saved knowledge base (.npz) instead of an empty one")
     p.add_argument("--localization", choices=("tracked", "evobot"), default="tracked",
                    help="EKF profile: 'tracked' (position fixes) or 'evobot' (the real sensors only; drifts)")
-    p.add_argument("--representation", choices=ROBOT_REPRESENTATIONS, default="bins",
-                   help="state features: the paper's separate bins (default), tile coding, or tabular")
+    p.add_argument("--representation", choices=ROBOT_REPRESENTATIONS, default=None,
+                   help="state features: the paper's separate bins (default), tile coding, tabular, or bins/tiles "
+                        "with the 8 gating-pattern indicators appended (bins_gate, tiles_gate)")
+    p.add_argument("--source-learner", choices=SOURCE_LEARNERS, default=None,
+                   help="how the sources are learned from the exploration: 'online' Q(lambda) (the paper, default) "
+                        "or 'fqi' (fitted Q iteration on the logged stream)")
     p.add_argument("--backend", choices=("process", "ray"), default="process",
                    help="local process pool (default) or Ray (pip install -e .[ray]); same results")
     p.add_argument("--json", action="store_true", help="print the JSON summary on stdout")
@@ -68,37 +75,74 @@ def register(sub) -> None:
     q.set_defaults(scale="study", full=True)
 
 
-def run(args) -> int:
-    from evobot_sim.studies.robot_study import RobotStudyConfig, run_robot_study
+# The demo's two configurations side by side (issue 15): the paper's (online Q(lambda) sources on its 803
+# features) and the one whose sources work (fitted Q iteration on the logged exploration, features with the
+# gating pattern); both with the controls that tell goal knowledge from obstacle avoidance.
+DEMO_STRATEGIES = ("epsilon_greedy", "som_advice", "greedy", "som_advice_td", "fixed_source", "unrelated_kb")
+DEMO_CONFIGS = {"paper": dict(source_learner="online", representation="bins"),
+                "working": dict(source_learner="fqi", representation="tiles_gate")}
 
-    if args.workers < 1:
-        raise InputError(f"--workers must be >= 1, got {args.workers}")
-    if not 0.0 <= args.epsilon <= 1.0:
-        raise InputError(f"--epsilon must lie in [0, 1], got {args.epsilon}")
-    cfg = replace(RobotStudyConfig(), seed=args.seed, epsilon=args.epsilon, arena=args.arena,
-                  localization=args.localization, representation=args.representation)
+
+def _configs(args) -> dict:
+    """{name: RobotStudyConfig} to run: both demo configurations, or the one the flags name."""
+    from evobot_sim.studies.robot_study import RobotStudyConfig
+
+    base = replace(RobotStudyConfig(), seed=args.seed, epsilon=args.epsilon, arena=args.arena,
+                   localization=args.localization)
     if not args.full:
-        cfg = replace(cfg, **DEMO)
+        base = replace(base, strategies=DEMO_STRATEGIES, **DEMO)
     for name in ("explore_s", "runs", "run_s", "physics", "strategies"):
         v = getattr(args, name, None)
         if v is not None:
-            cfg = replace(cfg, **{name: tuple(v) if name == "strategies" else v})
-    if cfg.runs < 1 or cfg.run_s <= 0 or cfg.explore_s <= 0:
-        raise InputError("--runs, --run-s and --explore-s must be positive")
-    summary = run_robot_study(cfg, args.out, workers=args.workers, progress=not args.no_progress, kb_in=args.kb,
-                              backend=args.backend)
+            base = replace(base, **{name: tuple(v) if name == "strategies" else v})
+    chosen = {k: getattr(args, k) for k in ("representation", "source_learner") if getattr(args, k) is not None}
+    if args.scale == "demo" and not chosen:
+        return {name: replace(base, **kw) for name, kw in DEMO_CONFIGS.items()}
+    return {"": replace(base, **chosen)}
+
+
+def run(args) -> int:
+    from evobot_sim.studies.robot_study import run_robot_study
+
+    configs = _configs(args)
+    summaries = {}
+    for name, cfg in configs.items():
+        out = f"{args.out}/{name}" if name else args.out
+        summaries[name] = run_robot_study(cfg, out, workers=args.workers, progress=not args.no_progress,
+                                          kb_in=args.kb, backend=args.backend)
     if args.json:
-        json.dump(summary, sys.stdout, indent=2, default=str)
+        json.dump(summaries[""] if "" in summaries else summaries, sys.stdout, indent=2, default=str)
         print()
         return 0
-    print(f"report: {args.out}/ in {summary['wall_time_s']} s  (source tasks found: {', '.join(summary['source_tasks']) or 'none'}; "
-          f"features: {summary['representation']}, {summary['n_features']})")
+    for name, summary in summaries.items():
+        _print(f"{args.out}/{name}" if name else args.out, name, summary)
+    return 0
+
+
+def _yes(v) -> str:
+    return "n/a" if v is None else "yes" if v else "no"
+
+
+def _print(out: str, name: str, summary: dict) -> None:
+    cfg = summary["config"]
+    print(f"{name + ': ' if name else ''}report: {out}/ in {summary['wall_time_s']} s  (sources: {cfg['source_learner']}, "
+          f"features: {summary['representation']}, {summary['n_features']}; source tasks found: "
+          f"{', '.join(summary['source_tasks']) or 'none'})")
     for target, row in summary["results"].items():
-        cells = "  ".join(f"{s}: {v['mean_return']:8.0f} ± {v['ci95']:.0f}" for s, v in row.items())
+        cells = "  ".join(f"{s}: {v['mean_return']:.0f} ± {v['ci95']:.0f} ({v['goals_per_run']} goals)" for s, v in row.items())
         print(f"  {target}  {cells}")
     print(f"  {summary['paper']}")
     print(f"  arena check: {summary['arena_check']['line']}")
     src = summary["source_check"]
     for line in (source_check.lines(src) if "tasks" in src else [f"source-policy check: {src['verdict']}"]):
         print(f"  {line}")
-    return 0
+    answers = summary.get("transfer", {}).get("answers", {}).get("som_advice", {})
+    for target, a in answers.items():
+        print(f"  SOM advice on {target}: beats eps-greedy {_yes(a['beats_epsilon_greedy'])}, greedy "
+              f"{_yes(a['beats_greedy'])}, the unrelated-knowledge control {_yes(a['beats_unrelated_kb'])}, every fixed "
+              f"source {_yes(a['beats_every_fixed_source'])}")
+    sel = summary.get("transfer", {}).get("selection", {}).get("som_advice", {})
+    for target, e in sel.items():
+        if "winner_is_nearest_share" in e:
+            print(f"  winner on {target}: mean cosine {e['mean_winner_cosine']}, nearest source ({e['nearest_source']}) "
+                  f"{e['winner_is_nearest_share']} of advised steps vs {e['chance_share']} by chance")

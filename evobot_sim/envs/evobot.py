@@ -23,7 +23,8 @@ Observation
     the true pose.
 ``info`` (fresh arrays every call; the same keys after ``reset``)
     ``pose`` true ``[x, y, yaw]``; ``estimate``; ``covariance`` (3, 3); ``ir_ranges``
-    and ``ir_detected`` (L, C, R); ``close``; ``safe_mask`` (5,) bool, the actions that
+    and ``ir_detected`` (L, C, R); ``close``; ``gate_pattern`` (int, 4L + 2C + R of the three
+    "close" readings: :func:`agents.features.gate_pattern`); ``safe_mask`` (5,) bool, the actions that
     will move the robot at the *next* step; ``held`` (this step's action was gated);
     ``env_bits`` (3,) the environment-feature bits at the estimate; ``features``
     (:attr:`EvoBotEnv.feature_spec` ``.n_features``,) the feature vector of the estimate
@@ -41,7 +42,9 @@ Representation (``representation=``; the same agent code learns on any of them)
     200, plus the 3 bits = 803 (:meth:`agents.features.FeatureSpec.paper_robot`);
     ``"tiles"``: conjunctive tile coding, 8 offset tilings of 10 x 10 x 8 tiles over
     (x, y, heading), 3 bits first = 7,747 (:meth:`~agents.features.FeatureSpec.robot_tiles`);
-    ``"tabular"``: one cell of 18 x 18 x 8 = 2,592 (:meth:`~agents.features.FeatureSpec.robot_tabular`).
+    ``"tabular"``: one cell of 18 x 18 x 8 = 2,592 (:meth:`~agents.features.FeatureSpec.robot_tabular`);
+    ``"bins_gate"`` / ``"tiles_gate"``: bins / tiles with the 8 gating-pattern indicators appended
+    (811 / 7,755; issue 15, a deviation: the paper's features cannot tell a gated action from a safe one).
 Cost (issue 4's speed target: the step within 0.95x of the raw physics loop)
     the per-step work runs on Python floats and lists where numpy's per-call cost would
     dominate (3 IR readings, a few goals and stimuli): one base-pose query serves the
@@ -110,7 +113,7 @@ class EvoBotEnv(gym.Env):
         A fitted localisation profile of :mod:`evobot_sim.robot.localization_profiles` instead:
         "tracked" (the 3-state EKF with position fixes, fitted noise) or "evobot" (the real
         sensor set — encoders, optical flow, IMU yaw — no absolute fix, so drift is real).
-    representation : {"bins", "tiles", "tabular"}
+    representation : {"bins", "tiles", "tabular", "bins_gate", "tiles_gate"}
         The feature vector in ``info["features"]`` (module docstring; default the paper's "bins").
     render_mode : {None, "rgb_array"}
     render_size : (int, int)
@@ -198,6 +201,7 @@ class EvoBotEnv(gym.Env):
         r0, r1, r2 = ranges
         combo = (r0 <= CLOSE_RANGE_M, r1 <= CLOSE_RANGE_M, r2 <= CLOSE_RANGE_M)
         self._mask = self._mask_of[combo]  # read-only; copied into info
+        self._gate = 4 * combo[0] + 2 * combo[1] + combo[2]  # agents.features.gate_pattern
         self._close = r0 <= CLOSE_RANGE_M or r1 <= CLOSE_RANGE_M or r2 <= CLOSE_RANGE_M
         if self.goal_source == "estimate":
             x, y = self._est.ekf.x[:2, 0].tolist() if xs is None else xs[:2]
@@ -239,6 +243,8 @@ class EvoBotEnv(gym.Env):
             xs = self._est.ekf.x[:3, 0].tolist()
         for i in spec.state_indices(xs):
             f[i] = 1.0
+        if spec.n_gate:
+            f[spec.gate_offset + self._gate] = 1.0
         return f
 
     def _obs(self, xs: list[float] | None = None) -> np.ndarray:
@@ -259,6 +265,7 @@ class EvoBotEnv(gym.Env):
             "ir_detected": np.array(self._detected, dtype=bool),
             "close": bool(self._close),
             "safe_mask": self._mask.copy(),
+            "gate_pattern": self._gate,
             "held": bool(held),
             "env_bits": np.array(self._bits, dtype=float),
             "features": self._features(xs),

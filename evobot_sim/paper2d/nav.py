@@ -143,6 +143,9 @@ class EndMask(ExplorationStrategy):
     def select(self, q, W, phi, rng):
         return self.inner.select(q, W, phi, rng)
 
+    def observe(self, phi, actions, rewards, phi_next, done):
+        self.inner.observe(phi, actions, rewards, phi_next, done)
+
     def end_episode(self, returns, mask=None):
         self.last = np.flatnonzero(np.ones(len(returns), bool) if mask is None else mask)
         self.inner.end_episode(returns, mask)

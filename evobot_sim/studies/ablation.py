@@ -70,6 +70,7 @@ class AblationConfig:
     source_starts: int = 10
     source_horizon_s: float = 40.0
     arena_poses: int = 5000
+    source_learner: str = "online"  # issue 15: "online" (the paper) or "fqi"
     qlambda: QLambdaConfig = field(default_factory=lambda: RobotStudyConfig().qlambda)
     gsom: GSOMConfig = field(default_factory=GSOMConfig)
 
@@ -79,6 +80,10 @@ class AblationConfig:
             raise ValueError(f"budgets_s must be positive and increasing, got {self.budgets_s}")
         if self.runs < 1 or self.source_starts < 1 or self.arena_poses < 1:
             raise ValueError("runs, source_starts and arena_poses must be >= 1")
+        controls = [st for st in self.strategies if st in ("fixed_source", "unrelated_kb")]
+        if controls:
+            raise ValueError(f"the controls {controls} need more than one knowledge base per cell: run them with "
+                             f"'evobot-sim study' (the ablation grid takes the other strategies)")
         for rep, arena in self.cells:
             self.study(rep, arena)  # validates representation, strategies, ...
 
@@ -96,7 +101,7 @@ class AblationConfig:
                                 runs=self.runs, run_s=self.run_s, epsilon=self.epsilon,
                                 strategies=tuple(self.strategies), physics=self.physics,
                                 localization=self.localization, representation=representation,
-                                qlambda=self.qlambda, gsom=self.gsom)
+                                source_learner=self.source_learner, qlambda=self.qlambda, gsom=self.gsom)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

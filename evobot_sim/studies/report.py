@@ -12,6 +12,7 @@ from agents.similarity import cosine_to_rows
 
 from evobot_sim import plots
 from evobot_sim.results import mean_ci95, versions, write_csv
+from evobot_sim.studies.transfer_verdicts import transfer_verdicts
 
 PAPER = ("Paper (Fig. of robot results): all average returns are negative; SOM-based exploration "
          "accumulates a higher average return than ε-greedy on T1, T2 and T3 (ε = 0.7, 10 runs of 300 s).")
@@ -39,8 +40,15 @@ def _mean_or_none(values: list[float], digits: int = 4) -> float | None:
     return round(float(v.mean()), digits) if len(v) else None
 
 
+def arm_of(kwargs: dict, names) -> str:
+    """A target run's arm: its strategy, or ``fixed_source:<source>`` for the fixed-source control."""
+    src = kwargs.get("source", -1)
+    return kwargs["strategy"] if src < 0 else f"fixed_source:{names[src]}"
+
+
 def write_report(cfg, out: Path, layout, names, explored, kb, jobs, results) -> dict:
-    targets, strategies = list(cfg.targets), list(cfg.strategies)
+    targets = list(cfg.targets)
+    strategies = list(dict.fromkeys(arm_of(j.kwargs, names) for j in jobs)) or list(cfg.strategies)  # arms
 
     # 1. where the clusters (tasks) were found
     seen = explored["seen_at"]
@@ -70,7 +78,7 @@ def write_report(cfg, out: Path, layout, names, explored, kb, jobs, results) -> 
 
     # 3. every run; bar chart of the average return per target and strategy; learning curves
     rows, table = [], {t: {} for t in targets}
-    by = {(j.kwargs["strategy"], j.kwargs["run"]): r for j, r in zip(jobs, results)}
+    by = {(arm_of(j.kwargs, names), j.kwargs["run"]): r for j, r in zip(jobs, results)}
     for s in strategies:
         runs = [by[(s, r)] for r in range(cfg.runs) if (s, r) in by]
         for r, res in enumerate(runs):
@@ -125,8 +133,12 @@ def write_report(cfg, out: Path, layout, names, explored, kb, jobs, results) -> 
 
     # 4. a short video and a few frames of a target run (greedy on run 0's learned T1 weights)
     media = _video(cfg, out, by.get(("som_advice", 0)) or by.get((strategies[0], 0)))
+    seen_counts = {name: int((seen[:, 2] == k).sum()) for k, name in enumerate(names)}
+    transfer = transfer_verdicts(cfg, out, layout, names, explored, kb, strategies, by)
     return {"study": "robot", "config": cfg.to_dict(), "source_tasks": dict(zip(names, explored["patterns"].tolist())),
-            "exploration_steps": int(explored["steps"]), "results": table, "paper": PAPER, "som_map": map_summary,
+            "exploration_steps": int(explored["steps"]), "exploration_goal_steps": seen_counts,
+            "source_learning_s": float(explored["fqi_seconds"]) if "fqi_seconds" in explored else None,
+            "results": table, "paper": PAPER, "som_map": map_summary, "transfer": transfer,
             "media": media, "versions": versions(), "files": sorted(p.name for p in out.iterdir() if p.is_file())}
 
 

@@ -43,133 +43,25 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from agents.clustering import AdaptiveClustering
+from agents.advice_selection import TDSelectedAdvice
 from agents.episodes import learn
-from agents.features import ROBOT_REPRESENTATIONS, FeatureSpec
 from agents.exploration import EpsilonGreedy, SOMAdvice
-from agents.gsom import GSOMConfig
+from agents.features import ROBOT_REPRESENTATIONS, FeatureSpec
 from agents.knowledge_base import KnowledgeBase
-from agents.qlearning import QLambdaConfig, make_learner
+from agents.qlearning import make_learner
 
 from evobot_sim.robot.drive import N_ACTIONS
 from evobot_sim.runner import Job, run_jobs
+from evobot_sim.studies.robot_config import (ADVISED, DEFAULT_STRATEGIES, SOURCE_LEARNERS, STRATEGIES,  # noqa: F401
+                                             ZERO_INIT, RobotStudyConfig, make_env)
+from evobot_sim.studies.robot_exploration import explore_job as _explore_job
+from evobot_sim.studies.transfer_controls import FixedNodes
 
-__all__ = ["RobotStudyConfig", "run_robot_study"]
-
-# som_advice_kb_update: SOM advice whose knowledge base also receives each target it learned
-# (Algorithm 2's last line), so T2 and T3 can use T1 (and T2); greedy: ε = 0 (issue 6);
-# *_zero: zero-initialised weights.  Append only: the rng seeds use STRATEGIES.index.
-STRATEGIES = ("epsilon_greedy", "som_advice", "som_advice_kb_update", "greedy",
-              "epsilon_greedy_zero", "som_advice_zero")
-DEFAULT_STRATEGIES = STRATEGIES[:4]
-ADVISED = ("som_advice", "som_advice_kb_update", "som_advice_zero")
-ZERO_INIT = ("epsilon_greedy_zero", "som_advice_zero")
-
-
-@dataclass(frozen=True)
-class RobotStudyConfig:
-    """Everything the robot study depends on; defaults are the paper's scale."""
-
-    arena: str = "evobot"
-    seed: int = 0
-    explore_s: float = 3600.0  # paper: 1 h of random exploration
-    targets: tuple[str, ...] = ("T1", "T2", "T3")
-    runs: int = 10
-    run_s: float = 300.0  # paper: 300 s per run
-    epsilon: float = 0.7  # paper, both strategies
-    strategies: tuple[str, ...] = DEFAULT_STRATEGIES
-    winner: str = "episode"
-    physics: str = "default"  # "fast": 10 solver iterations (bounded drift, tests/test_world.py)
-    localization: str = "tracked"  # fitted profiles (issue 7): "tracked" (position fixes) or "evobot" (drifts)
-    control_hz: float = 3.0
-    representation: str = "bins"  # "bins" (paper), "tiles" or "tabular" (issue 8)
-    # issue 8's checks, run after the exploration: frozen greedy source policies vs random
-    # weights (source_check.py) and the share of poses that count as "close" (arena_check.py)
-    source_starts: int = 20
-    source_horizon_s: float = 60.0
-    arena_poses: int = 5000
-    # engine "dense": the one "auto" picks for the 803 bins anyway (same numbers); for the larger tile and
-    # tabular vectors Watkins' cuts after most exploratory steps make the deferred engine flush every weight
-    # of the task anyway, 2-3x slower than dense here (evobot-sim bench env --representation ...)
-    qlambda: QLambdaConfig = field(default_factory=lambda: QLambdaConfig(cut_traces=True, engine="dense"))
-    gsom: GSOMConfig = field(default_factory=GSOMConfig)
-
-    def __post_init__(self) -> None:
-        if self.representation not in ROBOT_REPRESENTATIONS:
-            raise ValueError(f"representation must be one of {ROBOT_REPRESENTATIONS}, got {self.representation!r}")
-        bad = [s for s in self.strategies if s not in STRATEGIES]
-        if bad:
-            raise ValueError(f"unknown strategies {bad} (known: {', '.join(STRATEGIES)})")
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "RobotStudyConfig":
-        d = dict(d)
-        d["qlambda"], d["gsom"] = QLambdaConfig(**d["qlambda"]), GSOMConfig(**d["gsom"])
-        d["targets"], d["strategies"] = tuple(d["targets"]), tuple(d["strategies"])
-        return cls(**d)
-
-    def steps(self, seconds: float) -> int:
-        return int(round(seconds * self.control_hz))
-
-
-def _env(c: RobotStudyConfig, task: str | None, steps: int):
-    from evobot_sim.envs.evobot import EvoBotEnv
-
-    return EvoBotEnv(arena=c.arena, task=task, tasks=(), max_episode_steps=steps + 1, terminate_on_goal=task is not None,
-                     physics=c.physics, control_hz=c.control_hz, localization_profile=c.localization,
-                     representation=c.representation)
-
-
-def _pattern_rewards(bits: np.ndarray, bad: bool, patterns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rewards (T,) and goal flags of every discovered pattern at the state reached."""
-    reached = (bits[None, :] >= patterns).all(axis=1) if len(patterns) else np.zeros(0, bool)
-    return np.where(reached, 100.0, -100.0 if bad else -10.0), reached
-
-
-def _explore_job(cfg: dict) -> dict:
-    """Step 1: random driving, online clustering, all discovered tasks learned in parallel."""
-    c = RobotStudyConfig.from_dict(cfg)
-    n = c.steps(c.explore_s)
-    env = _env(c, None, n)
-    rng = np.random.default_rng([c.seed, 1])
-    _, info = env.reset(seed=int(rng.integers(2**31)))
-    clusters = AdaptiveClustering(len(info["env_bits"]))
-    clusters.observe(info["env_bits"])
-    F, A = env.feature_spec.n_features, env.action_space.n
-    learner = make_learner(1, 0, A, F, c.qlambda, rng)
-    patterns = np.zeros((0, len(info["env_bits"])))
-    seen_at = []  # (x, y, task index) where a task's pattern was present, for the map
-    phi = info["features"][None]
-    for _ in range(n):
-        a = rng.integers(0, A, size=1)
-        _, _, _, _, info = env.step(int(a[0]))
-        _, is_new = clusters.observe(info["env_bits"])
-        if is_new:
-            tasks = clusters.tasks()
-            if len(tasks) > len(patterns):  # a new non-background pattern: a new task to learn
-                patterns = np.array([t.pattern for t in tasks], dtype=float)
-                learner.add_tasks(len(patterns) - learner.T)
-        phi_next = info["features"][None]
-        if learner.T:
-            r, reached = _pattern_rewards(info["env_bits"], info["close"] or info["held"], patterns)
-            learner.update(phi, a, r[None], phi_next, reached[None])
-            for k in np.flatnonzero(reached):
-                seen_at.append((*info["pose"][:2], k))
-        phi = phi_next
-    env.close()
-    learner.check_finite()
-    W = learner.W[0].reshape(learner.T, A * F)  # (0, A·F) when no task was discovered
-    return {"weights": W, "patterns": patterns, "seen_at": np.array(seen_at).reshape(-1, 3),
-            "n_clusters": clusters.n_clusters, "steps": n}
-
+__all__ = ["RobotStudyConfig", "run_robot_study", "STRATEGIES", "DEFAULT_STRATEGIES", "SOURCE_LEARNERS"]
 
 class _RobotTask:
     """One EvoBot env as the task environment of :func:`agents.episodes.learn` (one agent, one task)."""
@@ -193,27 +85,45 @@ class _RobotTask:
         return np.array([[r]]), np.array([[term]])
 
 
-def _target_job(cfg: dict, strategy: str, run: int, kb_path: str, kb_sha: str) -> dict:
-    """Step 3 for one strategy and run: T1..T3 in order, each from scratch."""
+def _target_job(cfg: dict, strategy: str, run: int, kb_path: str, kb_sha: str, source: int = -1) -> dict:
+    """Step 3 for one strategy and run: T1..T3 in order, each from scratch.
+
+    ``kb_path``: the knowledge base advice consults (the unrelated one for ``unrelated_kb``;
+    for ``fixed_source`` the study's ``source_weights.npz``, whose row ``source`` becomes a
+    one-node knowledge base).  Advised runs also record the winner and its cosine at every
+    advised step (``trace_winner`` / ``trace_cos``, -1 / NaN elsewhere).
+    """
     c = RobotStudyConfig.from_dict(cfg)
-    kb = KnowledgeBase.load(kb_path)  # kb_sha (in the job key) pins its content
+    if strategy == "fixed_source":
+        with np.load(kb_path, allow_pickle=False) as z:
+            kb = FixedNodes(z["weights"][source])
+    else:
+        kb = KnowledgeBase.load(kb_path)  # kb_sha (and the file's content, in the job key) pins it
     n = c.steps(c.run_s)
-    rng = np.random.default_rng([c.seed, 3, STRATEGIES.index(strategy), run])
-    out = {"return": np.zeros(len(c.targets)), "goals": np.zeros(len(c.targets), np.int64),
-           "advice_share": np.zeros(len(c.targets)), "winner_cos": np.full(len(c.targets), np.nan),
-           "advice_differs_share": np.full(len(c.targets), np.nan), "steps": np.zeros(len(c.targets), np.int64),
-           "curve": np.full((len(c.targets), n), np.nan), "rewards": np.full((len(c.targets), n), np.nan),
-           "kb_nodes": np.zeros(len(c.targets), np.int64)}
+    rng = np.random.default_rng([c.seed, 3, STRATEGIES.index(strategy), run])  # fixed_source: the same for every source
+    T = len(c.targets)
+    out = {"return": np.zeros(T), "goals": np.zeros(T, np.int64),
+           "advice_share": np.zeros(T), "winner_cos": np.full(T, np.nan),
+           "advice_differs_share": np.full(T, np.nan), "steps": np.zeros(T, np.int64),
+           "curve": np.full((T, n), np.nan), "rewards": np.full((T, n), np.nan),
+           "kb_nodes": np.zeros(T, np.int64)}
+    if strategy in ADVISED:
+        out["trace_winner"], out["trace_cos"] = np.full((T, n), -1, np.int64), np.full((T, n), np.nan)
     qcfg = dataclasses.replace(c.qlambda, init="zeros") if strategy in ZERO_INIT else c.qlambda
     for k, target in enumerate(c.targets):
-        env = _env(c, target, n)  # a fresh PyBullet world for every target of every run
+        env = make_env(c, target, n)  # a fresh PyBullet world for every target of every run
         learner = make_learner(1, 1, env.action_space.n, env.feature_spec.n_features, qcfg, rng)
-        if strategy in ADVISED:
+        if strategy == "som_advice_td":
+            explore = TDSelectedAdvice(kb, c.epsilon, gamma=c.qlambda.gamma)
+        elif strategy in ADVISED:
             explore = SOMAdvice(kb, c.epsilon, winner=c.winner)
         else:
             explore = EpsilonGreedy(0.0 if strategy == "greedy" else c.epsilon)
         task = _RobotTask(env, int(rng.integers(2**31)))
-        log = learn(task, learner, 0, explore, n, rng, max_steps=n, step_budget=n)
+        log = learn(task, learner, 0, explore, n, rng, max_steps=n, step_budget=n, trace_agent0=strategy in ADVISED)
+        if strategy in ADVISED and log.trace["step"]:
+            at = np.array(log.trace["step"]) - 1
+            out["trace_winner"][k, at], out["trace_cos"][k, at] = log.trace["winner"], log.trace["cosine"]
         out["rewards"][k, :len(task.rewards)] = task.rewards
         env.close()
         used = log.steps[0] > 0
@@ -299,9 +209,7 @@ def run_robot_study(cfg: RobotStudyConfig, out_dir: str | Path, workers: int = 2
     kb.save(kb_path)
     _save_source_weights(out / "source_weights.npz", W, names, patterns, cfg, fingerprint)
     checks = _checks(cfg, out, layout, W, names, workers, progress)
-    kb_sha = hashlib.sha256(kb_path.read_bytes()).hexdigest()[:16]  # jobs are keyed by the KB they use
-    jobs = [Job(_target_job, {"cfg": cfg.to_dict(), "strategy": s, "run": r, "kb_path": str(kb_path), "kb_sha": kb_sha},
-                f"{s}:{r}") for s in cfg.strategies for r in range(cfg.runs)] if len(W) else []
+    jobs = _target_jobs(cfg, out, kb_path, explored, names, fingerprint) if len(W) else []
     results = run_jobs(jobs, out, workers=workers, progress=progress, desc="target runs", backend=backend)
     summary = report_robot.write_report(cfg, out, layout, names, explored, kb, jobs, results)
     summary.update({"representation": cfg.representation, "n_features": spec.n_features,
@@ -310,6 +218,30 @@ def run_robot_study(cfg: RobotStudyConfig, out_dir: str | Path, workers: int = 2
     summary.update(checks)
     report_robot.write_summary(out, summary)
     return summary
+
+
+def _target_jobs(cfg: RobotStudyConfig, out: Path, kb_path: Path, explored: dict, names, fingerprint) -> list[Job]:
+    """One job per strategy x run (x source, for fixed_source), each with the knowledge base it consults."""
+    def sha(p: Path) -> str:  # jobs are keyed by the KB they use (and by every file's content: runner.job_key)
+        return hashlib.sha256(p.read_bytes()).hexdigest()[:16]
+
+    kbs = {s: kb_path for s in cfg.strategies}
+    if "fixed_source" in cfg.strategies:
+        kbs["fixed_source"] = out / "source_weights.npz"
+    if "unrelated_kb" in cfg.strategies:
+        W_u = explored["weights_unrelated"]
+        kb_u = KnowledgeBase(N_ACTIONS, W_u.shape[1] // N_ACTIONS, fingerprint, cfg.gsom, seed=cfg.seed)
+        kb_u.build(W_u)
+        kbs["unrelated_kb"] = out / "knowledge_base_unrelated.npz"
+        kb_u.save(kbs["unrelated_kb"])
+    jobs = []
+    for s in cfg.strategies:
+        for src in (range(len(names)) if s == "fixed_source" else [-1]):
+            label = f"fixed_source:{names[src]}" if src >= 0 else s
+            extra = {"source": src} if src >= 0 else {}
+            jobs += [Job(_target_job, {"cfg": cfg.to_dict(), "strategy": s, "run": r, "kb_path": str(kbs[s]),
+                                       "kb_sha": sha(kbs[s]), **extra}, f"{label}:{r}") for r in range(cfg.runs)]
+    return jobs
 
 
 def _save_source_weights(path: Path, W, names, patterns, cfg: RobotStudyConfig, fingerprint: str) -> None:

@@ -1,0 +1,95 @@
+"""The robot study's configuration (Section 4.2): one frozen dataclass, the strategies and source learners.
+
+Everything the study depends on is a field of :class:`RobotStudyConfig` (printed into every
+summary.json); :mod:`evobot_sim.studies.robot_study` runs it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from agents.batch_q import FQIConfig
+from agents.features import ROBOT_REPRESENTATIONS
+from agents.gsom import GSOMConfig
+from agents.qlearning import QLambdaConfig
+
+__all__ = ["ADVISED", "DEFAULT_STRATEGIES", "RobotStudyConfig", "SOURCE_LEARNERS", "STRATEGIES", "ZERO_INIT", "make_env"]
+
+# som_advice_kb_update: SOM advice whose knowledge base also receives each target it learned
+# (Algorithm 2's last line), so T2 and T3 can use T1 (and T2); greedy: ε = 0 (issue 6);
+# *_zero: zero-initialised weights.  Append only: the rng seeds use STRATEGIES.index.
+STRATEGIES = ("epsilon_greedy", "som_advice", "som_advice_kb_update", "greedy",
+              "epsilon_greedy_zero", "som_advice_zero",
+              # issue 15's controls (transfer_controls.py) and the TD-selected advice (agents/advice_selection.py)
+              "fixed_source", "unrelated_kb", "som_advice_td")
+SOURCE_LEARNERS = ("online", "fqi")
+DEFAULT_STRATEGIES = STRATEGIES[:4]
+ADVISED = ("som_advice", "som_advice_kb_update", "som_advice_zero", "fixed_source", "unrelated_kb", "som_advice_td")
+CONTROLS = ("fixed_source", "unrelated_kb")  # need more than the study's knowledge base
+ZERO_INIT = ("epsilon_greedy_zero", "som_advice_zero")
+
+
+@dataclass(frozen=True)
+class RobotStudyConfig:
+    """Everything the robot study depends on; defaults are the paper's scale."""
+
+    arena: str = "evobot"
+    seed: int = 0
+    explore_s: float = 3600.0  # paper: 1 h of random exploration
+    targets: tuple[str, ...] = ("T1", "T2", "T3")
+    runs: int = 10
+    run_s: float = 300.0  # paper: 300 s per run
+    epsilon: float = 0.7  # paper, both strategies
+    strategies: tuple[str, ...] = DEFAULT_STRATEGIES
+    winner: str = "episode"
+    physics: str = "default"  # "fast": 10 solver iterations (bounded drift, tests/test_world.py)
+    localization: str = "tracked"  # fitted profiles (issue 7): "tracked" (position fixes) or "evobot" (drifts)
+    control_hz: float = 3.0
+    representation: str = "bins"  # "bins" (paper), "tiles" or "tabular" (issue 8)
+    # issue 8's checks, run after the exploration: frozen greedy source policies vs random
+    # weights (source_check.py) and the share of poses that count as "close" (arena_check.py)
+    source_starts: int = 20
+    source_horizon_s: float = 60.0
+    arena_poses: int = 5000
+    # engine "dense": the one "auto" picks for the 803 bins anyway (same numbers); for the larger tile and
+    # tabular vectors Watkins' cuts after most exploratory steps make the deferred engine flush every weight
+    # of the task anyway, 2-3x slower than dense here (evobot-sim bench env --representation ...)
+    qlambda: QLambdaConfig = field(default_factory=lambda: QLambdaConfig(cut_traces=True, engine="dense"))
+    gsom: GSOMConfig = field(default_factory=GSOMConfig)
+    # issue 15: how the sources are learned from the exploration stream ("online": the paper's Q(lambda);
+    # "fqi": fitted Q iteration on the logged stream, transfer_controls.py), and the unrelated-goal sources of
+    # the unrelated_kb control (as many as the layout has stimuli; learned only when that strategy runs)
+    source_learner: str = "online"
+    fqi: FQIConfig = field(default_factory=FQIConfig)
+
+    def __post_init__(self) -> None:
+        if self.representation not in ROBOT_REPRESENTATIONS:
+            raise ValueError(f"representation must be one of {ROBOT_REPRESENTATIONS}, got {self.representation!r}")
+        bad = [s for s in self.strategies if s not in STRATEGIES]
+        if bad:
+            raise ValueError(f"unknown strategies {bad} (known: {', '.join(STRATEGIES)})")
+        if self.source_learner not in SOURCE_LEARNERS:
+            raise ValueError(f"source_learner must be one of {SOURCE_LEARNERS}, got {self.source_learner!r}")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "RobotStudyConfig":
+        d = dict(d)
+        d["qlambda"], d["gsom"] = QLambdaConfig(**d["qlambda"]), GSOMConfig(**d["gsom"])
+        d["fqi"] = FQIConfig(**d["fqi"]) if "fqi" in d else FQIConfig()  # summaries written before issue 15
+        d["targets"], d["strategies"] = tuple(d["targets"]), tuple(d["strategies"])
+        return cls(**d)
+
+    def steps(self, seconds: float) -> int:
+        return int(round(seconds * self.control_hz))
+
+
+def make_env(c: RobotStudyConfig, task: str | None, steps: int):
+    from evobot_sim.envs.evobot import EvoBotEnv
+
+    return EvoBotEnv(arena=c.arena, task=task, tasks=(), max_episode_steps=steps + 1, terminate_on_goal=task is not None,
+                     physics=c.physics, control_hz=c.control_hz, localization_profile=c.localization,
+                     representation=c.representation)

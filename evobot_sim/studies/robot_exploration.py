@@ -1,0 +1,93 @@
+"""Step 1 of the robot study: random driving, task discovery by adaptive clustering, sources learned off-policy.
+
+The EvoBot drives with random actions (ε = 1) for ``explore_s`` simulated seconds at 3 Hz
+(paper: 1 h); the adaptive clustering of Section 3.3 on the 3 environment bits discovers the
+source tasks; their value functions are learned from that one stream by the study's source
+learner (:mod:`evobot_sim.studies.transfer_controls`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agents.clustering import AdaptiveClustering
+from agents.qlearning import make_learner
+
+from evobot_sim.studies.robot_config import RobotStudyConfig, make_env
+from evobot_sim.studies.transfer_controls import ExplorationLog, disc_rewards, learn_fqi, pattern_rewards, unrelated_goals
+
+__all__ = ["explore_job"]
+
+
+def explore_job(cfg: dict) -> dict:
+    """Step 1: random driving, online clustering, all discovered tasks learned in parallel off-policy.
+
+    The actions and every rng draw are the same whatever ``source_learner``: both learners
+    see the same stream.  With the ``unrelated_kb`` control, tasks of random goals far from
+    every goal of the layout are learned too, by the same learner (own rng stream).
+    """
+    c = RobotStudyConfig.from_dict(cfg)
+    n = c.steps(c.explore_s)
+    env = make_env(c, None, n)
+    rng = np.random.default_rng([c.seed, 1])
+    _, info = env.reset(seed=int(rng.integers(2**31)))
+    clusters = AdaptiveClustering(len(info["env_bits"]))
+    clusters.observe(info["env_bits"])
+    F, A = env.feature_spec.n_features, env.action_space.n
+    learner = make_learner(1, 0, A, F, c.qlambda, rng)
+    online = c.source_learner == "online"
+    with_unrelated = "unrelated_kb" in c.strategies
+    goals_u = (unrelated_goals(env.layout, len(env.layout.stimuli), np.random.default_rng([c.seed, 6]))
+               if with_unrelated else np.zeros((0, 2)))
+    learner_u = (make_learner(1, len(goals_u), A, F, c.qlambda, np.random.default_rng([c.seed, 5]))
+                 if with_unrelated and online else None)
+    log = None if online else ExplorationLog(F)
+    patterns = np.zeros((0, len(info["env_bits"])))
+    seen_at = []  # (x, y, task index) where a task's pattern was present, for the map
+    phi = info["features"][None]
+    if log is not None:
+        log.start(phi[0])
+    for _ in range(n):
+        a = rng.integers(0, A, size=1)
+        _, _, _, _, info = env.step(int(a[0]))
+        _, is_new = clusters.observe(info["env_bits"])
+        if is_new:
+            tasks = clusters.tasks()
+            if len(tasks) > len(patterns):  # a new non-background pattern: a new task to learn
+                patterns = np.array([t.pattern for t in tasks], dtype=float)
+                learner.add_tasks(len(patterns) - learner.T)
+        phi_next = info["features"][None]
+        bad = info["close"] or info["held"]
+        if learner.T:
+            r, reached = pattern_rewards(info["env_bits"], bad, patterns)
+            if online:
+                learner.update(phi, a, r[None], phi_next, reached[None])
+            for k in np.flatnonzero(reached):
+                seen_at.append((*info["pose"][:2], k))
+        if learner_u is not None:
+            ru, du = disc_rewards(info["estimate"][None, :2], np.array([bad]), goals_u)
+            learner_u.update(phi, a, ru, phi_next, du)
+        if log is not None:
+            log.add(int(a[0]), info)
+        phi = phi_next
+    env.close()
+    out = {"patterns": patterns, "seen_at": np.array(seen_at).reshape(-1, 3), "n_clusters": clusters.n_clusters,
+           "steps": n, "unrelated_goals": goals_u}
+    if online:
+        learner.check_finite()
+        out["weights"] = learner.W[0].reshape(learner.T, A * F)  # (0, A·F) when no task was discovered
+        out["weights_unrelated"] = (learner_u.W[0].reshape(len(goals_u), A * F) if learner_u is not None
+                                    else np.zeros((0, A * F)))
+        return out
+    _, acts, bits, bads, xy, _ = log.arrays()
+    R = np.zeros((len(log), 0)), np.zeros((len(log), 0), bool)
+    if len(patterns):
+        reached = (bits[:, None, :] >= patterns[None, :, :]).all(axis=2)
+        R = np.where(reached, 100.0, np.where(bads[:, None], -100.0, -10.0)), reached
+    if len(goals_u):
+        ru, du = disc_rewards(xy, bads, goals_u)
+        R = np.hstack([R[0], ru]), np.hstack([R[1], du])
+    W_all, fit = (learn_fqi(log, R[0], R[1], A, c.fqi) if R[0].shape[1] else (np.zeros((0, A * F)), {"seconds": 0.0}))
+    out["weights"], out["weights_unrelated"] = W_all[:len(patterns)], W_all[len(patterns):]
+    out["fqi_seconds"], out["fqi_iterations"] = fit["seconds"], fit.get("iterations", 0)
+    return out

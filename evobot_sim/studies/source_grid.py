@@ -1,0 +1,97 @@
+"""Do the robot's source policies work?  Source learner x representation x exploration length x seed (issue 15).
+
+Each cell is the robot study's exploration (:func:`evobot_sim.studies.robot_exploration.explore_job`)
+followed by its source-policy check (:mod:`evobot_sim.studies.source_check`: each stored
+source's frozen greedy policy vs random weights from the same starts, 95 % paired bootstrap
+interval of the reach-rate difference).  Per cell and source it records the reach rates, the
+difference and its interval, the held share of both policies, how many exploration steps
+were in the source's goal (a source never entered cannot be learned), and the learner's
+wall time against the exploration's.  Writes ``source_grid.csv`` and ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from agents.atomic_io import atomic_write_json
+
+from evobot_sim.results import versions, write_csv
+from evobot_sim.robot.world import resolve_layout
+from evobot_sim.runner import Job, run_jobs
+from evobot_sim.studies.robot_config import RobotStudyConfig
+from evobot_sim.studies.robot_exploration import explore_job
+from evobot_sim.studies.robot_study import check_sources, source_names
+
+__all__ = ["SourceGridConfig", "run_source_grid"]
+
+
+@dataclass(frozen=True)
+class SourceGridConfig:
+    learners: tuple[str, ...] = ("online", "fqi")
+    representations: tuple[str, ...] = ("bins", "bins_gate", "tiles_gate")
+    explore_s: tuple[float, ...] = (3600.0,)
+    seeds: tuple[int, ...] = (0, 1, 2)
+    arena: str = "evobot"
+    starts: int = 40
+    horizon_s: float = 60.0
+    physics: str = "fast"
+    study: RobotStudyConfig = field(default_factory=RobotStudyConfig)
+
+    def cells(self) -> list[RobotStudyConfig]:
+        return [dataclasses.replace(self.study, arena=self.arena, seed=s, explore_s=e, source_learner=lr,
+                                    representation=rep, physics=self.physics, source_starts=self.starts,
+                                    source_horizon_s=self.horizon_s, strategies=("epsilon_greedy",))
+                for e in self.explore_s for lr in self.learners for rep in self.representations for s in self.seeds]
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def _timed_explore(cfg: dict) -> dict:
+    t0 = time.perf_counter()
+    out = explore_job(cfg)
+    out["wall_s"] = time.perf_counter() - t0
+    return out
+
+
+def run_source_grid(cfg: SourceGridConfig, out_dir, workers: int = 2, progress: bool = True) -> dict:
+    out = Path(out_dir)
+    layout = resolve_layout(cfg.arena)
+    cells = cfg.cells()
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    explored = run_jobs([Job(_timed_explore, {"cfg": c.to_dict()}, f"{c.source_learner}-{c.representation}-{c.seed}")
+                         for c in cells], out, workers=workers, progress=progress, desc="explorations")
+    rows, summary = [], []
+    for c, e in zip(cells, explored):
+        names = source_names(layout, e["patterns"])
+        visits = {n: int((np.asarray(e["seen_at"]).reshape(-1, 3)[:, 2] == k).sum()) for k, n in enumerate(names)}
+        chk = check_sources(c, layout, np.asarray(e["weights"]), names, workers, progress, out) or {"tasks": {}}
+        learn_s = float(e["fqi_seconds"]) if "fqi_seconds" in e else None
+        for n, t in chk["tasks"].items():
+            lo, hi = t["reach_diff_ci95_paired_bootstrap"]
+            row = {"learner": c.source_learner, "representation": c.representation, "explore_s": c.explore_s,
+                   "seed": c.seed, "source": n, "goal_steps": visits.get(n, 0),
+                   "stored_reach": t["stored"]["reach_rate"], "random_reach": t["random"]["reach_rate"],
+                   "reach_diff": t["reach_diff"], "ci_lo": lo, "ci_hi": hi, "beats_random": bool(lo > 0),
+                   "stored_held": t["stored"]["held_share"], "random_held": t["random"]["held_share"],
+                   "learn_s": learn_s, "explore_wall_s": float(e["wall_s"])}
+            summary.append(row)
+            rows.append(list(row.values()))
+        for n in names:
+            if n not in chk["tasks"]:  # a combined pattern (no goal of the layout) or never checked
+                summary.append({"learner": c.source_learner, "representation": c.representation,
+                                "explore_s": c.explore_s, "seed": c.seed, "source": n, "goal_steps": visits[n],
+                                "checked": False})
+    header = ["learner", "representation", "explore_s", "seed", "source", "goal_steps", "stored_reach", "random_reach",
+              "reach_diff", "ci_lo", "ci_hi", "beats_random", "stored_held", "random_held", "learn_s", "explore_wall_s"]
+    write_csv(out / "source_grid.csv", header, rows)
+    result = {"study": "source_grid", "config": cfg.to_dict(), "rows": summary, "versions": versions(),
+              "wall_time_s": round(time.perf_counter() - t0, 1)}
+    atomic_write_json(out / "summary.json", result)
+    return result

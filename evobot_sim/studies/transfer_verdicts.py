@@ -1,0 +1,145 @@
+"""Does stored knowledge of a goal help a new task on the robot?  The robot study's verdicts (issue 15).
+
+For every target, SOM advice (and the TD-selected advice, where it ran) against every
+other arm of the study — ε-greedy, greedy, the unrelated-knowledge control and each
+fixed source — in return and in goals reached per run: the difference of the means with
+its 95 % Welch interval (runs are independent).  "SOM advice transfers goal knowledge"
+needs it to beat the unrelated-knowledge control, not only ε-greedy: a knowledge base of
+goals nowhere near the target can still teach the robot to keep away from walls.
+
+The selection signal: at every advised step the winner node and its cosine to the
+target's weights (Algorithm 2, line 3) are recorded.  Reported per advised arm: the
+winner cosine over time (``winner_cosine.csv`` / ``.png``) and the share of advised
+steps whose winner is "the nearest source" — the node's most similar source task
+(cosine to the sources' learned weights) is the source whose goal lies nearest the
+target's goal — against the share of nodes that map to it (what a blind pick gets).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from agents.similarity import cosine_to_rows
+
+from evobot_sim import plots
+from evobot_sim.results import mean_ci95, welch_ci95, write_csv
+
+__all__ = ["transfer_verdicts"]
+
+BASES = ("som_advice", "som_advice_td")
+_BIN_S = 30.0
+
+
+def _diff(a: np.ndarray, b: np.ndarray) -> dict:
+    d = float(np.mean(a) - np.mean(b)) if len(a) and len(b) else float("nan")
+    hw = welch_ci95(a, b)
+    above = bool(np.isfinite(hw) and d - hw > 0)
+    below = bool(np.isfinite(hw) and d + hw < 0)
+    return {"diff": round(d, 2), "ci95": round(hw, 2), "verdict": "higher" if above else "lower" if below else "n.s."}
+
+
+def _nearest_source(layout, target: str, names) -> str | None:
+    goals = {g.name: g.center for g in layout.goals}
+    have = [n for n in names if n in goals]
+    if target not in goals or not have:
+        return None
+    return min(have, key=lambda n: math.dist(goals[n], goals[target]))
+
+
+def transfer_verdicts(cfg, out: Path, layout, names, explored, kb, arms, by) -> dict:
+    """Differences of every base arm against every other, the selection signal; writes transfer.csv, winner_cosine.*."""
+    targets = list(cfg.targets)
+    runs = {a: [by[(a, r)] for r in range(cfg.runs) if (a, r) in by] for a in arms}
+    rows, verdicts = [], {}
+    for base in [b for b in BASES if runs.get(b)]:
+        verdicts[base] = {}
+        for k, t in enumerate(targets):
+            v = verdicts[base][t] = {}
+            for other in arms:
+                if other == base or not runs.get(other):
+                    continue
+                entry = {}
+                for measure in ("return", "goals"):
+                    a = np.array([r[measure][k] for r in runs[base]], float)
+                    b = np.array([r[measure][k] for r in runs[other]], float)
+                    entry[measure] = _diff(a, b)
+                    rows.append([base, other, t, measure, entry[measure]["diff"], entry[measure]["ci95"],
+                                 entry[measure]["verdict"]])
+                v[other] = entry
+    write_csv(out / "transfer.csv", ["base", "other", "target", "measure", "diff_base_minus_other", "ci95", "verdict"],
+              rows)
+    signal = _selection_signal(cfg, out, layout, names, explored, kb, runs)
+    return {"differences": verdicts, "selection": signal, "answers": _answers(verdicts, targets)}
+
+
+def _answers(verdicts: dict, targets) -> dict:
+    """Per base arm and target: does it beat ε-greedy, greedy, the unrelated control, every fixed source?"""
+    out = {}
+    for base, per_t in verdicts.items():
+        out[base] = {}
+        for t in targets:
+            v = per_t.get(t, {})
+
+            def beats(other: str):
+                e = v.get(other)
+                return None if e is None else e["return"]["verdict"] == "higher" or e["goals"]["verdict"] == "higher"
+
+            fixed = [o for o in v if o.startswith("fixed_source:")]
+            out[base][t] = {"beats_epsilon_greedy": beats("epsilon_greedy"), "beats_greedy": beats("greedy"),
+                            "beats_unrelated_kb": beats("unrelated_kb"),
+                            "beats_every_fixed_source": (all(beats(o) for o in fixed) if fixed else None)}
+    return out
+
+
+def _selection_signal(cfg, out: Path, layout, names, explored, kb, runs) -> dict:
+    W = np.asarray(explored["weights"])
+    node_source = cosine_to_rows(W, kb.nodes).argmax(axis=1) if len(W) else np.zeros(0, int)  # (N,) source index
+    targets, n = list(cfg.targets), cfg.steps(cfg.run_s)
+    bins = max(1, int(round(cfg.run_s / _BIN_S)))
+    edges = np.linspace(0, n, bins + 1).astype(int)
+    rows, summary = [], {}
+    fig, axes = plots.plt.subplots(1, len(targets), figsize=(3.3 * len(targets), 3), squeeze=False, sharey=True)
+    for arm, res in runs.items():
+        if not res or "trace_cos" not in res[0]:
+            continue
+        summary[arm] = {}
+        for k, t in enumerate(targets):
+            cos = np.array([r["trace_cos"][k] for r in res])  # (runs, n), NaN where not advised
+            win = np.array([r["trace_winner"][k] for r in res])
+            means = []
+            for b in range(bins):
+                seg = cos[:, edges[b]:edges[b + 1]]
+                m = float(np.nanmean(seg)) if np.isfinite(seg).any() else float("nan")
+                means.append(m)
+                rows.append([arm, t, (edges[b] + edges[b + 1]) / 2 / cfg.control_hz, m, int(np.isfinite(seg).sum())])
+            axes[0, k].plot((edges[:-1] + edges[1:]) / 2 / cfg.control_hz, means, marker="o", ms=3, label=arm,
+                            color=plots.COLOURS.get(arm))
+            entry = {"mean_winner_cosine": _r(np.nanmean(cos)) if np.isfinite(cos).any() else None,
+                     "first_bin": _r(means[0]), "last_bin": _r(means[-1])}
+            near = _nearest_source(layout, t, names)
+            if arm in BASES and near is not None and len(node_source):
+                adv = win[win >= 0]
+                hit = node_source[adv] == names.index(near) if len(adv) else np.zeros(0, bool)
+                per_run = [float((node_source[w[w >= 0]] == names.index(near)).mean()) for w in win if (w >= 0).any()]
+                m, hw = mean_ci95(np.array(per_run)) if per_run else (float("nan"), float("nan"))
+                entry.update({"nearest_source": near, "winner_is_nearest_share": _r(hit.mean()) if len(hit) else None,
+                              "winner_is_nearest_ci95": _r(hw),
+                              "chance_share": _r(float((node_source == names.index(near)).mean()))})
+            summary[arm][t] = entry
+    for k, t in enumerate(targets):
+        axes[0, k].set_title(t, fontsize=9)
+        axes[0, k].set_xlabel("time (s)")
+    axes[0, 0].set_ylabel("winner cosine c(w_T, w_s*)")
+    if summary:
+        axes[0, -1].legend(fontsize=7)
+    plots.save(fig, out / "winner_cosine.png")
+    write_csv(out / "winner_cosine.csv", ["arm", "target", "time_s", "mean_winner_cosine", "advised_steps"], rows)
+    return summary
+
+
+def _r(x, digits: int = 4):
+    x = float(x)
+    return round(x, digits) if math.isfinite(x) else None

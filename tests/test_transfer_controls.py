@@ -1,0 +1,98 @@
+"""Issue 15: source learners, the controls that tell goal knowledge from obstacle avoidance, the verdicts."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from agents.exploration import ADVICE, SOMAdvice
+from arena.layout import load_layout
+from evobot_sim.studies.robot_study import RobotStudyConfig, run_robot_study
+from evobot_sim.studies.transfer_controls import FixedNodes, disc_rewards, pattern_rewards, unrelated_goals
+
+
+def test_fixed_source_control_follows_its_one_node_on_every_advised_step():
+    rng = np.random.default_rng(0)
+    A, F = 5, 30
+    w = rng.normal(size=A * F)
+    strat = SOMAdvice(FixedNodes(w), epsilon=1.0)
+    for _ in range(50):
+        phi = (rng.random((1, F)) < 0.2).astype(float)
+        W_T = rng.random((1, A, F))
+        d = strat.select(np.einsum("baf,bf->ba", W_T, phi), W_T, phi, rng)
+        assert d.source[0] == ADVICE and d.winner[0] == 0
+        assert d.action[0] == int(np.argmax(w.reshape(A, F) @ phi[0]))
+
+
+def test_unrelated_goals_keep_away_from_every_goal_and_obstacle():
+    L = load_layout("evobot")
+    g = unrelated_goals(L, 3, np.random.default_rng(4))
+    assert g.shape == (3, 2)
+    np.testing.assert_array_equal(g, unrelated_goals(L, 3, np.random.default_rng(4)))  # seeded
+    for p in g:
+        assert all(math.dist(p, goal.center) >= 0.36 for goal in L.goals)  # 0.4 m, less a tenth if crowded
+        assert (p >= L.free_lo + 0.18).all() and (p <= L.free_hi - 0.18).all()
+        for b in L.obstacles:  # Euclidean distance to the box
+            gap = np.maximum(np.maximum(np.asarray(b.lo) - p, p - np.asarray(b.hi)), 0.0)
+            assert np.hypot(*gap) >= 0.18  # 0.2 m, less a tenth if crowded
+    assert min(math.dist(a, b) for i, a in enumerate(g) for b in g[i + 1:]) >= 0.36
+
+
+def test_rewards_of_patterns_and_discs():
+    pats = np.array([[1.0, 0, 0], [0, 1.0, 0]])
+    r, reached = pattern_rewards(np.array([1.0, 0, 0]), False, pats)
+    assert r.tolist() == [100.0, -10.0] and reached.tolist() == [True, False]
+    r, _ = pattern_rewards(np.array([0.0, 0, 0]), True, pats)
+    assert r.tolist() == [-100.0, -100.0]
+    r, reached = disc_rewards(np.array([[0.0, 0.0], [1.0, 1.0]]), np.array([False, True]), np.array([[0.05, 0.0]]))
+    assert r[:, 0].tolist() == [100.0, -100.0] and reached[:, 0].tolist() == [True, False]
+
+
+TINY = replace(RobotStudyConfig(), explore_s=300.0, runs=1, run_s=9.0, physics="fast", targets=("T1",),
+               strategies=("epsilon_greedy", "som_advice", "fixed_source", "unrelated_kb", "som_advice_td"),
+               source_starts=2, source_horizon_s=6.0, arena_poses=100, source_learner="fqi",
+               representation="bins_gate")
+
+
+@pytest.fixture(scope="module")
+def tiny_runs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("controls")
+    return {w: run_robot_study(TINY, d / f"w{w}", workers=w, progress=False) for w in (1, 2)}, d
+
+
+def test_controls_are_identical_with_one_and_two_workers(tiny_runs):
+    summaries, d = tiny_runs
+    assert (d / "w1" / "runs.csv").read_bytes() == (d / "w2" / "runs.csv").read_bytes()
+    assert (d / "w1" / "transfer.csv").read_bytes() == (d / "w2" / "transfer.csv").read_bytes()
+    s = summaries[1]
+    arms = set(s["results"]["T1"])
+    assert {"epsilon_greedy", "som_advice", "unrelated_kb", "som_advice_td"} <= arms
+    assert {a for a in arms if a.startswith("fixed_source:")} == {f"fixed_source:{n}" for n in s["source_tasks"]}
+    assert (d / "w1" / "knowledge_base_unrelated.npz").is_file()
+    v = s["transfer"]["differences"]["som_advice"]["T1"]
+    assert {"epsilon_greedy", "unrelated_kb"} <= set(v) and set(v["epsilon_greedy"]) == {"return", "goals"}
+    assert s["source_learning_s"] is not None and s["source_learning_s"] >= 0
+
+
+def test_fqi_sources_learn_the_gating_from_a_short_log(tiny_runs):
+    """At this scale (300 s, 2 starts) the reach rate cannot be resolved; what a bug would break is that the
+    gate-aware FQI policies get held far less often than random weights (measured: ~0 vs ~0.8 of the steps)."""
+    summaries, _ = tiny_runs
+    tasks = summaries[1]["source_check"]["tasks"]
+    assert tasks, "no source task found in the tiny exploration"
+    for t in tasks.values():
+        assert t["stored"]["held_share"] < t["random"]["held_share"] - 0.2
+
+
+def test_the_online_learner_is_still_the_default_and_fqi_sees_the_same_stream(tmp_path):
+    from evobot_sim.studies.robot_study import _explore_job
+
+    assert RobotStudyConfig().source_learner == "online" and RobotStudyConfig().representation == "bins"
+    base = replace(TINY, explore_s=40.0, strategies=("epsilon_greedy",))
+    on = _explore_job(replace(base, source_learner="online").to_dict())
+    fq = _explore_job(base.to_dict())
+    np.testing.assert_array_equal(on["seen_at"], fq["seen_at"])  # same trajectory, same discoveries
+    np.testing.assert_array_equal(on["patterns"], fq["patterns"])
