@@ -96,3 +96,20 @@ def test_the_online_learner_is_still_the_default_and_fqi_sees_the_same_stream(tm
     fq = _explore_job(base.to_dict())
     np.testing.assert_array_equal(on["seen_at"], fq["seen_at"])  # same trajectory, same discoveries
     np.testing.assert_array_equal(on["patterns"], fq["patterns"])
+
+
+def test_demo_runs_the_paper_and_the_working_configuration_side_by_side():
+    from evobot_sim.cli import build_parser
+    from evobot_sim.commands.demo import DEMO_STRATEGIES, _configs
+
+    both = _configs(build_parser().parse_args(["demo"]))
+    assert set(both) == {"paper", "working"}
+    assert (both["paper"].source_learner, both["paper"].representation) == ("online", "bins")
+    assert (both["working"].source_learner, both["working"].representation) == ("fqi", "tiles_gate")
+    for c in both.values():
+        assert c.strategies == DEMO_STRATEGIES and {"fixed_source", "unrelated_kb", "greedy"} <= set(c.strategies)
+        assert c.seed == 0 and c.explore_s == 1800.0
+    one = _configs(build_parser().parse_args(["demo", "--source-learner", "fqi"]))
+    assert list(one) == [""] and one[""].source_learner == "fqi" and one[""].representation == "bins"
+    study = _configs(build_parser().parse_args(["study"]))
+    assert list(study) == [""] and study[""].source_learner == "online" and study[""].runs == 10
