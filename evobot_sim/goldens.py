@@ -98,7 +98,8 @@ def robot_returns() -> tuple[list[str], list[list]]:
 
     from agents.knowledge_base import KnowledgeBase
 
-    from evobot_sim.studies.robot_study import RobotStudyConfig, _explore_job, _target_job
+    from evobot_sim.studies.robot_study import RobotStudyConfig, _explore_job
+    from evobot_sim.studies.target_runs import target_job as _target_job
 
     c = replace(RobotStudyConfig(), explore_s=200.0, runs=1, run_s=20.0, physics="fast", targets=("T1",))
     ex = _explore_job(c.to_dict())

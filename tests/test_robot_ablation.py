@@ -76,3 +76,28 @@ def test_bad_budgets_are_one_line_and_exit_2(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "budgets" in err[0]
     assert not any(tmp_path.iterdir())  # nothing was written
+
+
+def test_the_grid_takes_the_controls_and_the_selection_rule(tmp_path):
+    """Issue 15: fixed_source (one arm per source), unrelated_kb and som_advice_td run in the ablation grid too."""
+    from dataclasses import replace
+
+    cfg = replace(TINY, representations=("tiles_gate",), runs=1, budgets_s=(3.0, 5.0), source_learner="fqi",
+                  strategies=("som_advice", "fixed_source", "unrelated_kb", "som_advice_td"))
+    s = run_ablation(cfg, tmp_path, workers=2, progress=False)
+    sources = [n for n in s["source_check"]["evobot_open-tiles_gate"]["tasks"]]
+    rows = list(csv.DictReader((tmp_path / "ablation.csv").open()))
+    cell = tmp_path / "cells" / "evobot_open-tiles_gate"
+    with np.load(cell / "source_weights.npz") as z:
+        names = [str(n) for n in z["names"]]
+    assert set(sources) <= set(names) and names
+    want = {"som_advice", "unrelated_kb", "som_advice_td"} | {f"fixed_source:{n}" for n in names}
+    assert {r["strategy"] for r in rows} == want
+    assert (cell / "knowledge_base_unrelated.npz").is_file()
+    assert set(s["som_advice_minus"]) == {f"evobot_open-tiles_gate:som_advice-{o}:T1" for o in want - {"som_advice"}}
+
+
+def test_each_cell_study_gets_the_grids_check_sizes():
+    """The cells' source and arena checks are sized by the grid's config, not by the study's defaults."""
+    c = TINY.study("bins", "evobot_open")
+    assert (c.source_starts, c.source_horizon_s, c.arena_poses) == (2, 5.0, 300)

@@ -9,7 +9,8 @@ import pytest
 from agents.features import FeatureSpec
 from agents.knowledge_base import KnowledgeBase, KnowledgeBaseError
 from evobot_sim.cli import main
-from evobot_sim.studies.robot_study import STRATEGIES, RobotStudyConfig, _target_job, run_robot_study
+from evobot_sim.studies.robot_study import STRATEGIES, RobotStudyConfig, run_robot_study
+from evobot_sim.studies.target_runs import target_job as _target_job
 
 TINY = replace(RobotStudyConfig(), explore_s=200.0, runs=1, run_s=15.0, physics="fast", targets=("T1", "T2"),
                source_starts=2, source_horizon_s=5.0, arena_poses=300)
@@ -180,3 +181,22 @@ def test_zero_init_controls_and_no_state_carried_between_runs(tiles_study):
     # zero-initialised: 45 steps touch at most 45 x 11 of the 5 x 7747 weights; uniform [0, 1): none is 0
     assert (a["weights_T1_run0"] == 0).mean() > 0.95
     assert (uniform["weights_T1_run0"] == 0).mean() == 0.0
+
+
+def test_pooled_studies_give_each_study_its_own_results(study, tiles_study, tmp_path):
+    """The demo pools two configurations' jobs (run_robot_studies): each folder is what run_robot_study writes."""
+    from evobot_sim.studies.robot_study import plan_study, run_robot_studies
+
+    plans = [plan_study(TINY, tmp_path / "bins"), plan_study(TILES, tmp_path / "tiles")]
+    pooled = run_robot_studies(plans, tmp_path, workers=2, progress=False)
+    same = lambda a, b: json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)  # NaN-safe
+    for (out, alone), s, name in zip((study, tiles_study), pooled, ("bins", "tiles")):
+        assert same(s["results"], alone["results"]) and s["source_tasks"] == alone["source_tasks"], name
+        for f in ("runs.csv", "curves.csv", "source_check.csv"):
+            assert (tmp_path / name / f).read_text() == (out / f).read_text(), (name, f)
+        assert (tmp_path / name / "knowledge_base.npz").read_bytes() == (out / "knowledge_base.npz").read_bytes()
+    assert s["wall_time_s"] == pooled[0]["wall_time_s"]  # one pooled run
+    from evobot_sim.runner import job_key
+
+    for p in plans:  # the pooled jobs are cached in the pool's folder (the source checks in each study's own)
+        assert (tmp_path / "jobs" / f"{job_key(p.exploration())}.npz").is_file()

@@ -161,3 +161,20 @@ def test_weights_are_found_in_a_study_folder(tmp_path):
     assert names == ["S1", "S3"] and study["arena"] == "evobot"
     assert study["env_kwargs"]["physics"] == "fast"
     assert study["env_kwargs"]["localization_profile"] == cfg.localization
+
+
+def test_a_study_folders_saved_source_weights_come_first(tmp_path):
+    """A pooled demo caches its jobs in the demo folder, not the study's: the saved weights are what counts."""
+    from evobot_sim.studies.robot_study import RobotStudyConfig, _save_source_weights
+
+    cfg = RobotStudyConfig(explore_s=10.0, physics="fast")
+    W = np.random.default_rng(1).random((2, N_ACTIONS * F))
+    _save_source_weights(tmp_path / "source_weights.npz", W, ["S2", "S3"], np.array([[0, 1.0, 0], [0, 0, 1.0]]),
+                         cfg, "fp")
+    (tmp_path / "summary.json").write_text(json.dumps({"config": cfg.to_dict()}))
+    got, names, _ = weights_from_study(tmp_path)  # no jobs/ folder at all
+    np.testing.assert_array_equal(got, W)
+    assert names == ["S2", "S3"]
+    (tmp_path / "source_weights.npz").write_bytes(b"damaged")
+    with pytest.raises(InputError, match="source_weights.npz: the source weights of this study are missing"):
+        weights_from_study(tmp_path)

@@ -30,7 +30,6 @@ explorations keep the paper's 1 h.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,8 +44,9 @@ from agents.qlearning import QLambdaConfig
 
 from evobot_sim import plots
 from evobot_sim.results import mean_ci95, paired_auc, versions, write_csv
-from evobot_sim.studies.robot_study import (RobotStudyConfig, _explore_job, _target_job, arena_summary, check_goals,
-                                            check_sources, source_names)
+from evobot_sim.studies.report import arm_of
+from evobot_sim.studies.robot_study import (RobotStudyConfig, _explore_job, _save_source_weights, _target_jobs,
+                                            arena_summary, check_goals, check_sources, source_names)
 from evobot_sim.runner import Job, run_jobs
 
 __all__ = ["AblationConfig", "run_ablation"]
@@ -80,10 +80,6 @@ class AblationConfig:
             raise ValueError(f"budgets_s must be positive and increasing, got {self.budgets_s}")
         if self.runs < 1 or self.source_starts < 1 or self.arena_poses < 1:
             raise ValueError("runs, source_starts and arena_poses must be >= 1")
-        controls = [st for st in self.strategies if st in ("fixed_source", "unrelated_kb")]
-        if controls:
-            raise ValueError(f"the controls {controls} need more than one knowledge base per cell: run them with "
-                             f"'evobot-sim study' (the ablation grid takes the other strategies)")
         for rep, arena in self.cells:
             self.study(rep, arena)  # validates representation, strategies, ...
 
@@ -101,7 +97,9 @@ class AblationConfig:
                                 runs=self.runs, run_s=self.run_s, epsilon=self.epsilon,
                                 strategies=tuple(self.strategies), physics=self.physics,
                                 localization=self.localization, representation=representation,
-                                source_learner=self.source_learner, qlambda=self.qlambda, gsom=self.gsom)
+                                source_starts=self.source_starts, source_horizon_s=self.source_horizon_s,
+                                arena_poses=self.arena_poses, source_learner=self.source_learner,
+                                qlambda=self.qlambda, gsom=self.gsom)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -150,11 +148,11 @@ def run_ablation(cfg: AblationConfig, out_dir: str | Path, workers: int = 2, pro
     explored = dict(zip(cfg.cells, explored))
 
     # 3. the knowledge base of each cell (Algorithm 1 on its source tasks) and its source-policy check
-    kbs, source = {}, {}
+    jobs, names_of, source = [], {}, {}
     for c in cfg.cells:
         rep, arena = c
         s, e = studies[c], explored[c]
-        names = source_names(layouts[arena], e["patterns"])
+        names_of[c] = names = source_names(layouts[arena], e["patterns"])
         W = e["weights"]
         fingerprint = FeatureSpec.robot(rep, size=layouts[arena].width, n_env=len(layouts[arena].stimuli)).fingerprint
         cell_dir = out / "cells" / _cell_name(*c)
@@ -163,8 +161,9 @@ def run_ablation(cfg: AblationConfig, out_dir: str | Path, workers: int = 2, pro
         if len(W):
             kb.build(W)
         kb.save(cell_dir / "knowledge_base.npz")
-        kbs[c] = (str(cell_dir / "knowledge_base.npz"),
-                  hashlib.sha256((cell_dir / "knowledge_base.npz").read_bytes()).hexdigest()[:16])
+        _save_source_weights(cell_dir / "source_weights.npz", W, names, e["patterns"], s, fingerprint)
+        if len(W):  # the cell's arms, with the controls' own knowledge bases (fixed_source, unrelated_kb)
+            jobs += _target_jobs(s, cell_dir, cell_dir / "knowledge_base.npz", e, names, fingerprint)
         res = check_sources(s, layouts[arena], W, names, workers, progress, out)
         if res is not None:
             write_source_report(res, cell_dir)
@@ -177,27 +176,29 @@ def run_ablation(cfg: AblationConfig, out_dir: str | Path, workers: int = 2, pro
         else:
             source[c] = {"verdict": "no source task was discovered", "transfer_evaluable": False, "tasks": {}}
 
-    # 4. every cell x strategy x run, one pool
-    jobs = [Job(_target_job, {"cfg": studies[c].to_dict(), "strategy": st, "run": r, "kb_path": kbs[c][0],
-                              "kb_sha": kbs[c][1]}, f"{_cell_name(*c)}:{st}:{r}")
-            for c in cfg.cells if len(explored[c]["weights"]) for st in cfg.strategies for r in range(cfg.runs)]
+    # 4. every cell x arm x run, one pool
     results = run_jobs(jobs, out, workers=workers, progress=progress, desc="target runs", backend=backend)
 
     # 5. report
-    summary = _report(cfg, out, studies, jobs, results, source, arena_check)
+    summary = _report(cfg, out, studies, jobs, results, source, arena_check, names_of)
     summary.update({"wall_time_s": round(time.perf_counter() - t0, 2), "workers": workers, "backend": backend})
     atomic_write_json(out / "summary.json", summary)
     return summary
 
 
-def _report(cfg: AblationConfig, out: Path, studies, jobs, results, source, arena_check) -> dict:
+def _cell_of(job: Job) -> tuple[str, str]:
+    return job.kwargs["cfg"]["representation"], job.kwargs["cfg"]["arena"]
+
+
+def _report(cfg: AblationConfig, out: Path, studies, jobs, results, source, arena_check, names_of) -> dict:
     hz = studies[cfg.cells[0]].control_hz  # every cell's study shares it
     first = float(cfg.budgets_s[0])
+    # the arms: the strategies, with fixed_source split per source (fixed_source:S1, ...)
+    arms = list(dict.fromkeys(arm_of(j.kwargs, names_of[_cell_of(j)]) for j in jobs)) or list(cfg.strategies)
     rows, table, diffs, per_run = [], {}, {}, {}
     for c in cfg.cells:
-        for st in cfg.strategies:
-            mine = [r for j, r in zip(jobs, results)
-                    if (j.kwargs["cfg"]["representation"], j.kwargs["cfg"]["arena"]) == c and j.kwargs["strategy"] == st]
+        for st in arms:
+            mine = [r for j, r in zip(jobs, results) if _cell_of(j) == c and arm_of(j.kwargs, names_of[c]) == st]
             if not mine:
                 continue
             for k, target in enumerate(cfg.targets):
@@ -223,25 +224,25 @@ def _report(cfg: AblationConfig, out: Path, studies, jobs, results, source, aren
             f"return_per_100s_all_{cfg.run_s:g}s", "ci95", f"return_per_100s_last_{first:g}s", "ci95",
             "goals_per_run", "source_beats_random", "arena_close_share"]
     write_csv(out / "ablation.csv", head, rows)
-    _figure(cfg, out, rows)
+    _figure(cfg, out, rows, arms)
     return {"study": "robot_ablation", "config": cfg.to_dict(), "versions": versions(), "arena_check": arena_check,
             "source_check": {_cell_name(*c): v for c, v in source.items()}, "returns_per_100s": table,
             "som_advice_minus": diffs,
             "files": ["ablation.png", "ablation.csv", "arena_check.png", "arena_check.csv", "summary.json"]}
 
 
-def _figure(cfg: AblationConfig, out: Path, rows: list) -> None:
+def _figure(cfg: AblationConfig, out: Path, rows: list, arms: list[str]) -> None:
     cells = [(a, r) for a in cfg.arenas for r in cfg.representations]
     fig, axes = plots.plt.subplots(1, 2, figsize=(11, 4), sharey=True)
-    width = 0.8 / max(1, len(cfg.strategies))
+    width = 0.8 / max(1, len(arms))
     for ax, (col, label) in zip(axes, ((5, f"first {cfg.budgets_s[0]:g} s"), (9, f"last {cfg.budgets_s[0]:g} s of {cfg.run_s:g} s"))):
-        for i, st in enumerate(cfg.strategies):
+        for i, st in enumerate(arms):
             ys = [[r[col], r[col + 1]] for cell in cells for r in rows
                   if (r[0], r[1]) == cell and r[3] == st and r[2] == cfg.targets[0]]
             if len(ys) != len(cells):
                 continue
             y = np.array(ys)
-            ax.bar(np.arange(len(cells)) + (i - (len(cfg.strategies) - 1) / 2) * width, y[:, 0], width, yerr=y[:, 1],
+            ax.bar(np.arange(len(cells)) + (i - (len(arms) - 1) / 2) * width, y[:, 0], width, yerr=y[:, 1],
                    capsize=2, label=st)
         ax.set_xticks(range(len(cells)), [f"{a}\n{r}" for a, r in cells], fontsize=7)
         ax.set_title(f"{cfg.targets[0]}: return per 100 s, {label}", fontsize=9)

@@ -79,15 +79,13 @@ def explore_job(cfg: dict) -> dict:
         out["weights_unrelated"] = (learner_u.W[0].reshape(len(goals_u), A * F) if learner_u is not None
                                     else np.zeros((0, A * F)))
         return out
-    _, acts, bits, bads, xy, _ = log.arrays()
-    R = np.zeros((len(log), 0)), np.zeros((len(log), 0), bool)
-    if len(patterns):
-        reached = (bits[:, None, :] >= patterns[None, :, :]).all(axis=2)
-        R = np.where(reached, 100.0, np.where(bads[:, None], -100.0, -10.0)), reached
+    phi_log, acts, bits, bads, xy, phi_next_log = log.arrays()
+    R = pattern_rewards(bits, bads, patterns)  # (N, T): every task on every transition, also before its discovery
     if len(goals_u):
         ru, du = disc_rewards(xy, bads, goals_u)
         R = np.hstack([R[0], ru]), np.hstack([R[1], du])
-    W_all, fit = (learn_fqi(log, R[0], R[1], A, c.fqi) if R[0].shape[1] else (np.zeros((0, A * F)), {"seconds": 0.0}))
+    W_all, fit = (learn_fqi(phi_log, acts, phi_next_log, R[0], R[1], A, c.fqi) if R[0].shape[1]
+                  else (np.zeros((0, A * F)), {"seconds": 0.0}))
     out["weights"], out["weights_unrelated"] = W_all[:len(patterns)], W_all[len(patterns):]
     out["fqi_seconds"], out["fqi_iterations"] = fit["seconds"], fit.get("iterations", 0)
     return out

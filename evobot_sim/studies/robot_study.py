@@ -40,110 +40,25 @@ Jobs (exploration; then one per strategy × run) run on the cached process pool.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from agents.advice_selection import TDSelectedAdvice
-from agents.episodes import learn
-from agents.exploration import EpsilonGreedy, SOMAdvice
 from agents.features import ROBOT_REPRESENTATIONS, FeatureSpec
 from agents.knowledge_base import KnowledgeBase
-from agents.qlearning import make_learner
 
 from evobot_sim.robot.drive import N_ACTIONS
 from evobot_sim.runner import Job, run_jobs
-from evobot_sim.studies.robot_config import (ADVISED, DEFAULT_STRATEGIES, SOURCE_LEARNERS, STRATEGIES,  # noqa: F401
-                                             ZERO_INIT, RobotStudyConfig, make_env)
+from evobot_sim.studies.robot_config import (DEFAULT_STRATEGIES, SOURCE_LEARNERS, STRATEGIES,  # noqa: F401
+                                             RobotStudyConfig)
 from evobot_sim.studies.robot_exploration import explore_job as _explore_job
-from evobot_sim.studies.transfer_controls import FixedNodes
+from evobot_sim.studies.target_runs import target_job
 
-__all__ = ["RobotStudyConfig", "run_robot_study", "STRATEGIES", "DEFAULT_STRATEGIES", "SOURCE_LEARNERS"]
-
-class _RobotTask:
-    """One EvoBot env as the task environment of :func:`agents.episodes.learn` (one agent, one task)."""
-
-    n_agents, n_actions = 1, 5
-
-    def __init__(self, env, seed: int):
-        self.env, self._seed, self._info = env, seed, None
-        self.rewards: list[float] = []  # every step's reward, in order (the budget windows of issue 8)
-
-    def reset(self, rng, mask):
-        _, self._info = self.env.reset(seed=self._seed)
-        self._seed = None  # later re-placements continue the env's own seeded stream
-
-    def features(self):
-        return self._info["features"][None]
-
-    def step(self, actions):
-        _, r, term, _, self._info = self.env.step(int(actions[0]))
-        self.rewards.append(r)
-        return np.array([[r]]), np.array([[term]])
-
-
-def _target_job(cfg: dict, strategy: str, run: int, kb_path: str, kb_sha: str, source: int = -1) -> dict:
-    """Step 3 for one strategy and run: T1..T3 in order, each from scratch.
-
-    ``kb_path``: the knowledge base advice consults (the unrelated one for ``unrelated_kb``;
-    for ``fixed_source`` the study's ``source_weights.npz``, whose row ``source`` becomes a
-    one-node knowledge base).  Advised runs also record the winner and its cosine at every
-    advised step (``trace_winner`` / ``trace_cos``, -1 / NaN elsewhere).
-    """
-    c = RobotStudyConfig.from_dict(cfg)
-    if strategy == "fixed_source":
-        with np.load(kb_path, allow_pickle=False) as z:
-            kb = FixedNodes(z["weights"][source])
-    else:
-        kb = KnowledgeBase.load(kb_path)  # kb_sha (and the file's content, in the job key) pins it
-    n = c.steps(c.run_s)
-    rng = np.random.default_rng([c.seed, 3, STRATEGIES.index(strategy), run])  # fixed_source: the same for every source
-    T = len(c.targets)
-    out = {"return": np.zeros(T), "goals": np.zeros(T, np.int64),
-           "advice_share": np.zeros(T), "winner_cos": np.full(T, np.nan),
-           "advice_differs_share": np.full(T, np.nan), "steps": np.zeros(T, np.int64),
-           "curve": np.full((T, n), np.nan), "rewards": np.full((T, n), np.nan),
-           "kb_nodes": np.zeros(T, np.int64)}
-    if strategy in ADVISED:
-        out["trace_winner"], out["trace_cos"] = np.full((T, n), -1, np.int64), np.full((T, n), np.nan)
-    qcfg = dataclasses.replace(c.qlambda, init="zeros") if strategy in ZERO_INIT else c.qlambda
-    for k, target in enumerate(c.targets):
-        env = make_env(c, target, n)  # a fresh PyBullet world for every target of every run
-        learner = make_learner(1, 1, env.action_space.n, env.feature_spec.n_features, qcfg, rng)
-        if strategy == "som_advice_td":
-            explore = TDSelectedAdvice(kb, c.epsilon, gamma=c.qlambda.gamma)
-        elif strategy in ADVISED:
-            explore = SOMAdvice(kb, c.epsilon, winner=c.winner)
-        else:
-            explore = EpsilonGreedy(0.0 if strategy == "greedy" else c.epsilon)
-        task = _RobotTask(env, int(rng.integers(2**31)))
-        log = learn(task, learner, 0, explore, n, rng, max_steps=n, step_budget=n, trace_agent0=strategy in ADVISED)
-        if strategy in ADVISED and log.trace["step"]:
-            at = np.array(log.trace["step"]) - 1
-            out["trace_winner"][k, at], out["trace_cos"][k, at] = log.trace["winner"], log.trace["cosine"]
-        out["rewards"][k, :len(task.rewards)] = task.rewards
-        env.close()
-        used = log.steps[0] > 0
-        out["return"][k] = log.returns[0, used].sum()
-        out["goals"][k] = int(log.reached[0, used].sum())
-        out["advice_share"][k] = log.advice[0].sum() / max(1, log.steps[0].sum())
-        out["steps"][k] = int(log.steps[0].sum())
-        if strategy in ADVISED:
-            out["winner_cos"][k] = np.nanmean(log.winner_cos[0, used])
-            # advised steps whose action differs from the agent's own greedy one (issue 6)
-            out["advice_differs_share"][k] = log.advice_differs[0].sum() / max(1, log.advice[0].sum())
-        ends = np.cumsum(log.steps[0, used])  # cumulative return at each episode end, as a step curve
-        cum = np.cumsum(log.returns[0, used])
-        out["curve"][k] = np.interp(np.arange(1, n + 1), ends, cum, left=np.nan)
-        out["kb_nodes"][k] = kb.n_nodes
-        if strategy == "som_advice_kb_update":
-            kb.add_task(learner.weights(0)[0])
-        if k == 0 and run == 0:
-            out["weights_T1_run0"] = learner.weights(0)[0]
-    return out
+__all__ = ["RobotStudyConfig", "StudyPlan", "run_robot_study", "run_robot_studies", "STRATEGIES",
+           "DEFAULT_STRATEGIES", "SOURCE_LEARNERS"]
 
 
 def _load_kb_in(path, representation: str, size: float, n_env: int) -> KnowledgeBase:
@@ -175,49 +90,110 @@ def check_goals(layout, names, what: str = "target") -> None:
                          f"the layout's goals: {', '.join(goals) or 'none'})")
 
 
-def run_robot_study(cfg: RobotStudyConfig, out_dir: str | Path, workers: int = 2, progress: bool = True,
-                    kb_in: str | Path | None = None, backend: str = "process") -> dict:
-    """Run the study; write the report into ``out_dir``; return the JSON summary."""
-    from evobot_sim.studies import report as report_robot
+@dataclass
+class StudyPlan:
+    """One robot study on its way through the three steps (what :func:`run_robot_study` does in order).
 
-    t0 = time.perf_counter()
-    out = Path(out_dir)
+    :func:`plan_study` checks every input and makes the folder; :meth:`exploration` is step 1's
+    job; :meth:`targets` builds the knowledge base from its result, runs the checks and
+    returns step 3's jobs; :meth:`finish` writes the report.  :func:`run_robot_studies` runs
+    several plans with their jobs in one pool (the demo's two configurations).
+    """
+
+    cfg: RobotStudyConfig
+    out: Path
+    layout: object
+    spec: FeatureSpec
+    base: KnowledgeBase | None = None
+    kb_in: str | None = None
+    names: list = field(default_factory=list)
+    kb: KnowledgeBase | None = None
+    checks: dict = field(default_factory=dict)
+    t_kb: float = 0.0
+
+    def exploration(self) -> Job:
+        return Job(_explore_job, {"cfg": self.cfg.to_dict()}, f"explore{':' + self.out.name if self.out.name else ''}")
+
+    def targets(self, explored: dict, workers: int, progress: bool) -> list[Job]:
+        """Step 2 (the knowledge base, saved) and the checks; step 3's jobs."""
+        cfg, out = self.cfg, self.out
+        patterns = explored["patterns"]
+        self.names = names = source_names(self.layout, patterns)
+        W = explored["weights"]
+        kb = self.base if self.base is not None else KnowledgeBase(N_ACTIONS, self.spec.n_features, self.spec.fingerprint,
+                                                                  cfg.gsom, seed=cfg.seed)
+        t = time.perf_counter()
+        if len(W) and kb.is_empty:
+            kb.build(W)  # Algorithm 1 on the source tasks' weights
+        else:
+            for w in W:  # continual learning: new source tasks join a saved knowledge base
+                kb.add_task(w)
+        self.t_kb, self.kb = time.perf_counter() - t, kb
+        kb.save(out / "knowledge_base.npz")
+        _save_source_weights(out / "source_weights.npz", W, names, patterns, cfg, self.spec.fingerprint)
+        self.checks = _checks(cfg, out, self.layout, W, names, workers, progress)
+        return _target_jobs(cfg, out, out / "knowledge_base.npz", explored, names, self.spec.fingerprint) if len(W) else []
+
+    def finish(self, explored: dict, jobs: list[Job], results: list[dict], wall_s: float, workers: int,
+               backend: str) -> dict:
+        """Write the report and ``summary.json``; return the summary."""
+        from evobot_sim.studies import report as report_robot
+
+        summary = report_robot.write_report(self.cfg, self.out, self.layout, self.names, explored, self.kb, jobs, results)
+        summary.update({"representation": self.cfg.representation, "n_features": self.spec.n_features,
+                        "feature_fingerprint": self.spec.fingerprint, "wall_time_s": round(wall_s, 2),
+                        "kb_build_s": round(self.t_kb, 2), "workers": workers, "backend": backend,
+                        "kb_in": self.kb_in})
+        summary.update(self.checks)
+        report_robot.write_summary(self.out, summary)
+        return summary
+
+
+def plan_study(cfg: RobotStudyConfig, out_dir: str | Path, kb_in: str | Path | None = None) -> StudyPlan:
+    """Check every input of a study (arena, targets, ``kb_in``), then make its folder."""
     from evobot_sim.robot.world import resolve_layout
 
     layout = resolve_layout(cfg.arena)  # a bad arena file fails here, before any work
     check_goals(layout, cfg.targets)
-    stim = [s.name for s in layout.stimuli]
-    spec = FeatureSpec.robot(cfg.representation, size=layout.width, n_env=len(stim))  # = the env's feature_spec
-    fingerprint = spec.fingerprint
-    base = _load_kb_in(kb_in, cfg.representation, layout.width, len(stim)) if kb_in is not None else None  # ... and a bad KB file
+    n_env = len(layout.stimuli)
+    spec = FeatureSpec.robot(cfg.representation, size=layout.width, n_env=n_env)  # = the env's feature_spec
+    base = _load_kb_in(kb_in, cfg.representation, layout.width, n_env) if kb_in is not None else None  # ... a bad KB
+    out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)  # only once every input is known to be good
-    (explored,) = run_jobs([Job(_explore_job, {"cfg": cfg.to_dict()}, "explore")], out, workers=1,
-                           progress=progress, desc="exploration")
-    patterns = explored["patterns"]
-    names = source_names(layout, patterns)
-    W = explored["weights"]
-    A, F = 5, spec.n_features  # = W.shape[1] // 5
-    kb = base if base is not None else KnowledgeBase(A, F, fingerprint, cfg.gsom, seed=cfg.seed)
-    t_kb = time.perf_counter()
-    if len(W) and kb.is_empty:
-        kb.build(W)  # Algorithm 1 on the source tasks' weights
-    else:
-        for w in W:  # continual learning: new source tasks join a saved knowledge base
-            kb.add_task(w)
-    t_kb = time.perf_counter() - t_kb
-    kb_path = out / "knowledge_base.npz"
-    kb.save(kb_path)
-    _save_source_weights(out / "source_weights.npz", W, names, patterns, cfg, fingerprint)
-    checks = _checks(cfg, out, layout, W, names, workers, progress)
-    jobs = _target_jobs(cfg, out, kb_path, explored, names, fingerprint) if len(W) else []
-    results = run_jobs(jobs, out, workers=workers, progress=progress, desc="target runs", backend=backend)
-    summary = report_robot.write_report(cfg, out, layout, names, explored, kb, jobs, results)
-    summary.update({"representation": cfg.representation, "n_features": spec.n_features,
-                    "feature_fingerprint": fingerprint, "wall_time_s": round(time.perf_counter() - t0, 2), "kb_build_s": round(t_kb, 2),
-                    "workers": workers, "backend": backend, "kb_in": None if kb_in is None else str(kb_in)})
-    summary.update(checks)
-    report_robot.write_summary(out, summary)
-    return summary
+    return StudyPlan(cfg, out, layout, spec, base, None if kb_in is None else str(kb_in))
+
+
+def run_robot_study(cfg: RobotStudyConfig, out_dir: str | Path, workers: int = 2, progress: bool = True,
+                    kb_in: str | Path | None = None, backend: str = "process") -> dict:
+    """Run the study; write the report into ``out_dir``; return the JSON summary."""
+    t0 = time.perf_counter()
+    plan = plan_study(cfg, out_dir, kb_in)
+    (explored,) = run_jobs([plan.exploration()], plan.out, workers=1, progress=progress, desc="exploration")
+    jobs = plan.targets(explored, workers, progress)
+    results = run_jobs(jobs, plan.out, workers=workers, progress=progress, desc="target runs", backend=backend)
+    return plan.finish(explored, jobs, results, time.perf_counter() - t0, workers, backend)
+
+
+def run_robot_studies(plans: list[StudyPlan], folder: str | Path, workers: int = 2, progress: bool = True,
+                      backend: str = "process") -> list[dict]:
+    """Several studies with their explorations in one pool and their target runs in another.
+
+    The same jobs as :func:`run_robot_study` would run for each plan (so the same results),
+    cached in ``folder/jobs``; pooling keeps both cores busy while one study's exploration
+    would run alone.  Every summary's ``wall_time_s`` is the whole pooled run's.
+    """
+    t0 = time.perf_counter()
+    explored = run_jobs([p.exploration() for p in plans], folder, workers=workers, progress=progress,
+                        desc="explorations", backend=backend)
+    jobs = [p.targets(e, workers, progress) for p, e in zip(plans, explored)]
+    flat = run_jobs([j for js in jobs for j in js], folder, workers=workers, progress=progress, desc="target runs",
+                    backend=backend)
+    out, k = [], 0
+    for p, e, js in zip(plans, explored, jobs):
+        out.append((p, e, js, flat[k:k + len(js)]))
+        k += len(js)
+    wall = time.perf_counter() - t0
+    return [p.finish(e, js, res, wall, workers, backend) for p, e, js, res in out]
 
 
 def _target_jobs(cfg: RobotStudyConfig, out: Path, kb_path: Path, explored: dict, names, fingerprint) -> list[Job]:
@@ -239,7 +215,7 @@ def _target_jobs(cfg: RobotStudyConfig, out: Path, kb_path: Path, explored: dict
         for src in (range(len(names)) if s == "fixed_source" else [-1]):
             label = f"fixed_source:{names[src]}" if src >= 0 else s
             extra = {"source": src} if src >= 0 else {}
-            jobs += [Job(_target_job, {"cfg": cfg.to_dict(), "strategy": s, "run": r, "kb_path": str(kbs[s]),
+            jobs += [Job(target_job, {"cfg": cfg.to_dict(), "strategy": s, "run": r, "kb_path": str(kbs[s]),
                                        "kb_sha": sha(kbs[s]), **extra}, f"{label}:{r}") for r in range(cfg.runs)]
     return jobs
 

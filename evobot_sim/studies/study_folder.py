@@ -19,12 +19,23 @@ from evobot_sim.studies.robot_study import RobotStudyConfig, _explore_job, sourc
 __all__ = ["weights_from_study"]
 
 
+def _read(path: Path) -> dict | None:
+    if path.name != "source_weights.npz":
+        return _load(path)  # a cached job result
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in ("weights", "patterns") if k in z.files}
+    except (OSError, ValueError, EOFError):
+        return None
+
+
 def weights_from_study(folder) -> tuple[np.ndarray, list[str], dict]:
     """The explored source weights of a robot study folder, their names and the env options it used.
 
-    Reads ``summary.json`` (the study's config) and the exploration job's cached result
-    ``jobs/<key>.npz`` (arrays ``weights``, ``patterns``), the key being the one
-    :func:`evobot_sim.runner.job_key` gives that config's exploration job.
+    Reads ``summary.json`` (the study's config) and the source weights the study saved,
+    ``source_weights.npz``; a folder written before that file existed is read from the
+    exploration job's cached result ``jobs/<key>.npz`` (arrays ``weights``, ``patterns``),
+    the key being the one :func:`evobot_sim.runner.job_key` gives that config's exploration job.
 
     Returns
     -------
@@ -41,10 +52,11 @@ def weights_from_study(folder) -> tuple[np.ndarray, list[str], dict]:
         raise InputError(f"{d}: no summary.json (not a finished robot study folder)") from None
     except (ValueError, KeyError, TypeError) as exc:
         raise InputError(f"{d / 'summary.json'}: not a robot study summary: {' '.join(str(exc).split())}") from None
-    path = d / "jobs" / f"{job_key(Job(_explore_job, {'cfg': cfg.to_dict()}))}.npz"
-    res = _load(path) if path.is_file() else None
+    saved = d / "source_weights.npz"
+    path = saved if saved.is_file() else d / "jobs" / f"{job_key(Job(_explore_job, {'cfg': cfg.to_dict()}))}.npz"
+    res = _read(path) if path.is_file() else None
     if res is None or "weights" not in res or "patterns" not in res:
-        raise InputError(f"{path}: the exploration result of this study is missing or unreadable")
+        raise InputError(f"{path}: the source weights of this study are missing or unreadable")
     names = source_names(resolve_layout(cfg.arena), np.asarray(res["patterns"]))
     env_kwargs = {"physics": cfg.physics, "control_hz": cfg.control_hz, "localization_profile": cfg.localization}
     if getattr(cfg, "representation", None) is not None:

@@ -44,10 +44,16 @@ __all__ = ["ExplorationLog", "FixedNodes", "disc_rewards", "learn_fqi", "pattern
 GOAL_RADIUS_M = 0.10  # the paper's "within 10 cm of the associated goal location"
 
 
-def pattern_rewards(bits: np.ndarray, bad: bool, patterns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rewards (T,) and goal flags of every discovered pattern at the state reached."""
-    reached = (bits[None, :] >= patterns).all(axis=1) if len(patterns) else np.zeros(0, bool)
-    return np.where(reached, 100.0, -100.0 if bad else -10.0), reached
+def pattern_rewards(bits: np.ndarray, bad, patterns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rewards and goal flags of every discovered pattern (T, n_env) at the states reached.
+
+    ``bits`` (n_env,) and ``bad`` a bool give (T,) arrays (one step); ``bits`` (N, n_env) and
+    ``bad`` (N,) give (N, T) (a whole log).
+    """
+    bits, bad = np.asarray(bits, float), np.asarray(bad, bool)
+    patterns = np.asarray(patterns, float).reshape(-1, bits.shape[-1])
+    reached = (bits[..., None, :] >= patterns).all(axis=-1)
+    return np.where(reached, 100.0, np.where(bad[..., None], -100.0, -10.0)), reached
 
 
 def disc_rewards(xy: np.ndarray, bad: np.ndarray, goals: np.ndarray,
@@ -91,10 +97,9 @@ class ExplorationLog:
                 np.array(self.bad, bool), np.array(self.xy, float).reshape(n, 2), rows.take(np.arange(1, n + 1)))
 
 
-def learn_fqi(log: ExplorationLog, r: np.ndarray, done: np.ndarray, n_actions: int,
-              config: FQIConfig) -> tuple[np.ndarray, dict]:
-    """Every task's weights (T, A·F) by fitted Q iteration on the log, and what the fit did."""
-    phi, a, _, _, _, phi_next = log.arrays()
+def learn_fqi(phi: SparseRows, a: np.ndarray, phi_next: SparseRows, r: np.ndarray, done: np.ndarray,
+              n_actions: int, config: FQIConfig) -> tuple[np.ndarray, dict]:
+    """Every task's weights (T, A·F) by fitted Q iteration on logged transitions, and what the fit did."""
     W, flog = fitted_q_iteration(phi, a, r, phi_next, done, n_actions, config)
     info = {"iterations": flog.iterations, "converged": bool(flog.converged), "seconds": float(flog.seconds),
             "solver": flog.solver}

@@ -1,0 +1,109 @@
+"""Step 3 of the robot study (Section 4.2): one target run — T1..T3 in order, each from scratch.
+
+One job is one arm (a strategy, or ``fixed_source`` with one source) and one run index:
+a fresh PyBullet world per target, a fresh learner, the arm's exploration (ε-greedy,
+greedy, SOM advice of Algorithm 2 with the knowledge base it is given, TD-selected
+advice, or a fixed one-node knowledge base), :func:`agents.episodes.learn` for
+``run_s`` simulated seconds.  The random stream is seeded by (seed, 3, strategy, run),
+so a run's result depends on nothing but its arguments (not on the worker it falls on).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from agents.advice_selection import TDSelectedAdvice
+from agents.episodes import learn
+from agents.exploration import EpsilonGreedy, SOMAdvice
+from agents.knowledge_base import KnowledgeBase
+from agents.qlearning import make_learner
+
+from evobot_sim.studies.robot_config import ADVISED, STRATEGIES, ZERO_INIT, RobotStudyConfig, make_env
+from evobot_sim.studies.transfer_controls import FixedNodes
+
+__all__ = ["target_job"]
+
+
+class _RobotTask:
+    """One EvoBot env as the task environment of :func:`agents.episodes.learn` (one agent, one task)."""
+
+    n_agents, n_actions = 1, 5
+
+    def __init__(self, env, seed: int):
+        self.env, self._seed, self._info = env, seed, None
+        self.rewards: list[float] = []  # every step's reward, in order (the budget windows of issue 8)
+
+    def reset(self, rng, mask):
+        _, self._info = self.env.reset(seed=self._seed)
+        self._seed = None  # later re-placements continue the env's own seeded stream
+
+    def features(self):
+        return self._info["features"][None]
+
+    def step(self, actions):
+        _, r, term, _, self._info = self.env.step(int(actions[0]))
+        self.rewards.append(r)
+        return np.array([[r]]), np.array([[term]])
+
+
+def target_job(cfg: dict, strategy: str, run: int, kb_path: str, kb_sha: str, source: int = -1) -> dict:
+    """Step 3 for one strategy and run: T1..T3 in order, each from scratch.
+
+    ``kb_path``: the knowledge base advice consults (the unrelated one for ``unrelated_kb``;
+    for ``fixed_source`` the study's ``source_weights.npz``, whose row ``source`` becomes a
+    one-node knowledge base).  Advised runs also record the winner and its cosine at every
+    advised step (``trace_winner`` / ``trace_cos``, -1 / NaN elsewhere).
+    """
+    c = RobotStudyConfig.from_dict(cfg)
+    if strategy == "fixed_source":
+        with np.load(kb_path, allow_pickle=False) as z:
+            kb = FixedNodes(z["weights"][source])
+    else:
+        kb = KnowledgeBase.load(kb_path)  # kb_sha (and the file's content, in the job key) pins it
+    n = c.steps(c.run_s)
+    rng = np.random.default_rng([c.seed, 3, STRATEGIES.index(strategy), run])  # fixed_source: the same for every source
+    T = len(c.targets)
+    out = {"return": np.zeros(T), "goals": np.zeros(T, np.int64),
+           "advice_share": np.zeros(T), "winner_cos": np.full(T, np.nan),
+           "advice_differs_share": np.full(T, np.nan), "steps": np.zeros(T, np.int64),
+           "curve": np.full((T, n), np.nan), "rewards": np.full((T, n), np.nan),
+           "kb_nodes": np.zeros(T, np.int64)}
+    if strategy in ADVISED:
+        out["trace_winner"], out["trace_cos"] = np.full((T, n), -1, np.int64), np.full((T, n), np.nan)
+    qcfg = dataclasses.replace(c.qlambda, init="zeros") if strategy in ZERO_INIT else c.qlambda
+    for k, target in enumerate(c.targets):
+        env = make_env(c, target, n)  # a fresh PyBullet world for every target of every run
+        learner = make_learner(1, 1, env.action_space.n, env.feature_spec.n_features, qcfg, rng)
+        if strategy == "som_advice_td":
+            explore = TDSelectedAdvice(kb, c.epsilon, gamma=c.qlambda.gamma)
+        elif strategy in ADVISED:
+            explore = SOMAdvice(kb, c.epsilon, winner=c.winner)
+        else:
+            explore = EpsilonGreedy(0.0 if strategy == "greedy" else c.epsilon)
+        task = _RobotTask(env, int(rng.integers(2**31)))
+        log = learn(task, learner, 0, explore, n, rng, max_steps=n, step_budget=n, trace_agent0=strategy in ADVISED)
+        if strategy in ADVISED and log.trace["step"]:
+            at = np.array(log.trace["step"]) - 1
+            out["trace_winner"][k, at], out["trace_cos"][k, at] = log.trace["winner"], log.trace["cosine"]
+        out["rewards"][k, :len(task.rewards)] = task.rewards
+        env.close()
+        used = log.steps[0] > 0
+        out["return"][k] = log.returns[0, used].sum()
+        out["goals"][k] = int(log.reached[0, used].sum())
+        out["advice_share"][k] = log.advice[0].sum() / max(1, log.steps[0].sum())
+        out["steps"][k] = int(log.steps[0].sum())
+        if strategy in ADVISED:
+            out["winner_cos"][k] = np.nanmean(log.winner_cos[0, used])
+            # advised steps whose action differs from the agent's own greedy one (issue 6)
+            out["advice_differs_share"][k] = log.advice_differs[0].sum() / max(1, log.advice[0].sum())
+        ends = np.cumsum(log.steps[0, used])  # cumulative return at each episode end, as a step curve
+        cum = np.cumsum(log.returns[0, used])
+        out["curve"][k] = np.interp(np.arange(1, n + 1), ends, cum, left=np.nan)
+        out["kb_nodes"][k] = kb.n_nodes
+        if strategy == "som_advice_kb_update":
+            kb.add_task(learner.weights(0)[0])
+        if k == 0 and run == 0:
+            out["weights_T1_run0"] = learner.weights(0)[0]
+    return out
