@@ -258,7 +258,11 @@ class Mp4Writer:
     def write(self, rgb: np.ndarray) -> None:
         if rgb.shape[1::-1] != self.size:
             raise ValueError(f"frame size {rgb.shape[1::-1]} differs from the video's {self.size}")
-        self._vw.write(np.ascontiguousarray(rgb[:, :, ::-1]))
+        import cv2
+
+        # RGB -> BGR for opencv: cvtColor's channel swap (the same bytes as the strided copy
+        # rgb[:, :, ::-1], at ~1/10 of its cost: issue 19's video ratio)
+        self._vw.write(cv2.cvtColor(np.ascontiguousarray(rgb, dtype=np.uint8), cv2.COLOR_RGB2BGR))
         self.frames += 1
 
     def close(self) -> Path:

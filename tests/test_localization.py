@@ -392,3 +392,4 @@ def test_q_by_dot_equals_the_matmul_form_bit_for_bit():
         A = rng.standard_normal((2, 2))
         M = A @ A.T * 10.0 ** rng.integers(-8, 0)
         assert np.dot(np.dot(V, M), V.T).tobytes() == (V @ M @ V.T).tobytes()
+        assert V.dot(M).dot(V.T).tobytes() == (V @ M @ V.T).tobytes()  # the method form (issue 19)

@@ -202,6 +202,27 @@ def test_read_lists_equals_read_bit_for_bit(world):
         p.removeBody(w, physicsClientId=h.client_id)
 
 
+def test_measure_lists_from_standard_normals_equals_measure_bit_for_bit():
+    # the env draws a control step's noise in one standard_normal call (issue 19) and hands
+    # the IR readings their three: 0 + sigma_x z must be what rng.normal(0, sigma_x) gives
+    rng = np.random.default_rng(12)
+    d_cases = [rng.uniform(0.0, 1.2, 3) for _ in range(3000)]
+    d_cases += [np.array([np.inf, 0.0, IR.min_range_m]), np.array([MAX_RANGE_M, 1e-300, np.inf])]
+    for model in (IR, IRModel(sigma_x=0.05), IRModel(sigma_x=0.0)):
+        for seed, d in enumerate(d_cases):
+            z = np.random.default_rng(seed).standard_normal(3).tolist()
+            ranges, detected = model.measure_lists(d.tolist(), z)
+            ref_r, ref_det = model.measure(d, np.random.default_rng(seed))
+            assert type(ranges) is list and type(detected) is list
+            assert np.array(ranges).tobytes() == ref_r.tobytes()
+            assert np.array(detected, dtype=bool).tobytes() == ref_det.tobytes()
+    # one call for five numbers == three then the normal(0, s) calls' two: the draws chain
+    a, b = np.random.default_rng(3), np.random.default_rng(3)
+    z = a.standard_normal(5).tolist()
+    b.standard_normal(3)
+    assert np.array([0.0 + IR.sigma_x * v for v in z[3:]]).tobytes() == b.normal(0.0, IR.sigma_x, 2).tobytes()
+
+
 def test_one_query_pose_and_frame_equal_the_separate_calls(make_robot):
     from evobot_sim.robot.drive import apply_action
 

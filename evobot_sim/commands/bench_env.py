@@ -17,6 +17,20 @@ the per-pair rate ratio (robust to other load on a shared machine, which comes a
 on a scale of seconds), and the best block of each kind (rates; "ratio_of_best").
 Real-time factor = simulated time / time on one core, from the best blocks.
 
+Overhead (issue 19; target <= 100 us per control step, which keeps env/raw >= 0.95 up to
+~500 raw steps/s): the median over the pairs of (env block - raw block) per step.  In the
+same run, after each pair, the env drives the same trajectory once more through
+:func:`~evobot_sim.commands.bench_env_stages.timed_step` (the step's own calls with a
+clock read between stages; a test checks that it returns what ``step`` returns, bit for
+bit), so the overhead is broken down by stage: gating, noise draw, encoders, EKF predict, EKF update, IR model, env bits, reward,
+obs, features, info dict, and what is left, "Python call overhead" (overhead minus the
+sum of those stages: the call itself, argument checks, attribute look-ups; negative when
+the stages' wall-clock times carry load the CPU-time blocks do not).  The physics, the
+base pose and the rays are shown apart: the raw loop does them too.  Stage times are wall
+clock (``perf_counter_ns``; a CPU-time clock read costs microseconds on a virtual machine);
+a sample more than 1 ms above its stage's median (a preemption) is dropped, and the
+count printed.
+
 Clock: ``--clock cpu`` (default) times with this process's CPU time
 (``time.process_time``), so other processes on a shared machine do not count
 (cache and memory-bandwidth contention still do); ``--clock wall`` uses elapsed time.
@@ -51,6 +65,7 @@ import time
 
 import numpy as np
 
+from evobot_sim.commands.bench_env_stages import SHARED_STAGES, stage_means, timed_block
 from evobot_sim.errors import InputError
 
 _CLOCKS = {"cpu": time.process_time, "wall": time.perf_counter}
@@ -58,6 +73,7 @@ _now = _CLOCKS["cpu"]
 ENV_RATIO_TARGET = 0.95
 RTF_TARGET = 120.0
 VIDEO_RATIO_TARGET = 0.9
+OVERHEAD_TARGET_US = 100.0  # env - raw per control step (issue 19): >= 0.95x up to ~500 raw steps/s
 TILES_COST_TARGET = 1.10  # per control step, tiles vs bins (issue 8)
 
 
@@ -121,7 +137,7 @@ def _physics(arena: str, physics: str, steps: int, repeat: int, seed: int) -> di
     env = EvoBotEnv(arena, task=None, terminate_on_goal=False, max_episode_steps=10**9, physics=physics)
     try:
         dt = env.timing.control_dt
-        t_env, t_raw, held = [], [], 0
+        t_env, t_raw, held, stages = [], [], 0, []
         for r in range(repeat):
             start = env.reset(seed=seed + r)[1]["pose"]
             actions = np.random.default_rng(seed + r).integers(0, 5, steps)
@@ -136,15 +152,23 @@ def _physics(arena: str, physics: str, steps: int, repeat: int, seed: int) -> di
             held += sum(c is None for c in commands)
             t_env.append(te)
             t_raw.append(tr)
+            env.reset(seed=seed + r)  # the same trajectory again, stage by stage
+            stages += timed_block(env, actions)
         env_rate, raw_rate = steps / min(t_env), steps / min(t_raw)
         ratio = float(np.median(np.asarray(t_raw) / np.asarray(t_env)))  # paired blocks
+        overhead = 1e6 * float(np.median(np.subtract(t_env, t_raw))) / steps
+        per_stage, dropped = stage_means(stages)
+        own = sum(v for k, v in per_stage.items() if k not in SHARED_STAGES)
         return {
             "physics": physics, "solver_iterations": env.world.solver_iterations,
             "physics_hz": env.timing.physics_hz, "control_hz": env.timing.control_hz,
             "steps_per_block": steps, "repeat": repeat, "held_fraction": held / (steps * repeat),
             "raw_steps_per_s": raw_rate, "env_steps_per_s": env_rate,
             "raw_ms_per_step": 1e3 / raw_rate, "env_ms_per_step": 1e3 / env_rate,
-            "env_overhead_us_per_step": 1e6 * float(np.median(np.subtract(t_env, t_raw))) / steps,
+            "env_overhead_us_per_step": overhead,
+            "overhead_target_us_per_step": OVERHEAD_TARGET_US,
+            "stages_us_per_step": per_stage, "env_stages_us_per_step": own,
+            "call_overhead_us_per_step": overhead - own, "stage_samples_dropped": dropped,
             "ratio": ratio, "ratio_of_best": env_rate / raw_rate,
             "raw_realtime_factor": raw_rate * dt, "env_realtime_factor": env_rate * dt,
             "meets_ratio_target": ratio >= ENV_RATIO_TARGET,
@@ -295,7 +319,8 @@ def run(args) -> int:
         env = {"python": platform.python_version(), "pybullet_api": pybullet.getAPIVersion(),
                "cpu_count": os.cpu_count(), "machine": platform.machine()}
         print(json.dumps({"arena": args.arena, "seed": args.seed, "clock": args.clock, "targets": {
-            "env_ratio": ENV_RATIO_TARGET, "env_realtime_factor": RTF_TARGET, "video_ratio": VIDEO_RATIO_TARGET},
+            "env_ratio": ENV_RATIO_TARGET, "env_overhead_us_per_step": OVERHEAD_TARGET_US,
+            "env_realtime_factor": RTF_TARGET, "video_ratio": VIDEO_RATIO_TARGET},
             "physics": physics, "video": video, "environment": env}, indent=2))
         return 0
     for r in physics:
@@ -303,9 +328,16 @@ def run(args) -> int:
               f"raw {r['raw_steps_per_s']:6.1f} steps/s ({r['raw_realtime_factor']:5.1f}x RT)  "
               f"env {r['env_steps_per_s']:6.1f} steps/s ({r['env_realtime_factor']:5.1f}x RT)  "
               f"ratio {r['ratio']:.3f}  overhead {r['env_overhead_us_per_step']:.0f} us/step")
+        st = r["stages_us_per_step"]
+        print(f"          overhead by stage (us/step, {r['repeat']} timed blocks, "
+              f"{r['stage_samples_dropped']} preempted samples dropped): "
+              + "  ".join(f"{k} {v:.1f}" for k, v in st.items() if k not in SHARED_STAGES)
+              + f"  | Python call overhead (overhead - stages) {r['call_overhead_us_per_step']:.1f}")
+        print("          shared with raw: " + "  ".join(f"{k} {st[k]:.1f}" for k in SHARED_STAGES))
     if video:
         print(f"  video {video['width']}x{video['height']}: raw getCameraImage {video['raw_camera_fps']:5.1f} fps  "
               f"render+overlay+mp4v {video['render_overlay_encode_fps']:5.1f} fps  ratio {video['ratio']:.3f}")
-    print(f"targets: env/raw >= {ENV_RATIO_TARGET}, env >= {RTF_TARGET:g}x real time per core, "
+    print(f"targets: env/raw >= {ENV_RATIO_TARGET}, overhead <= {OVERHEAD_TARGET_US:g} us/step, "
+          f"env >= {RTF_TARGET:g}x real time per core, "
           f"video >= {VIDEO_RATIO_TARGET}x raw camera")
     return 0

@@ -45,13 +45,15 @@ Representation (``representation=``; the same agent code learns on any of them)
     ``"tabular"``: one cell of 18 x 18 x 8 = 2,592 (:meth:`~agents.features.FeatureSpec.robot_tabular`);
     ``"bins_gate"`` / ``"tiles_gate"``: bins / tiles with the 8 gating-pattern indicators appended
     (811 / 7,755; issue 15, a deviation: the paper's features cannot tell a gated action from a safe one).
-Cost (issue 4's speed target: the step within 0.95x of the raw physics loop)
-    the per-step work runs on Python floats and lists where numpy's per-call cost would
-    dominate (3 IR readings, a few goals and stimuli): one base-pose query serves the
-    EKF and the rays, wheel angles as floats, the goal test in scalars, the features
-    through the spec's scalar ``state_indices``; the arrays of ``info`` are built once,
-    at the end.  The numbers are bit for bit those of the plain array form
-    (``tests/test_evobot_env.py`` steps a plainly written reference env alongside).
+Cost (issues 4 and 19: the step within 0.95x of the raw physics loop)
+    Python floats and lists where numpy's per-call cost would dominate (3 IR readings, a
+    few goals and stimuli; one base-pose query for the EKF and the rays; the goal test and
+    the observation's clip in scalars; the features through the spec's scalar
+    ``state_indices``; one ``standard_normal`` call for all of a step's noise, before the
+    physics); ``info``'s arrays are built once, at the end.  The numbers are bit for bit
+    those of the plain array form (``tests/test_evobot_env.py`` steps a plainly written
+    reference env alongside).  ``evobot-sim bench env`` times the stages below one by one
+    (:func:`evobot_sim.commands.bench_env_stages.timed_step`; ``docs/env_overhead.md``).
 Reset
     ``reset(seed=...)`` seeds ``self.np_random``, the single source of every random
     number (start pose, IR, odometry, heading and position-fix noise), so a seed gives
@@ -172,7 +174,8 @@ class EvoBotEnv(gym.Env):
             low=np.array([0.0, 0.0, -math.pi], dtype=np.float32),
             high=np.array([L.width, L.height, math.pi], dtype=np.float32), dtype=np.float32)
         self.action_space = spaces.Discrete(N_ACTIONS)
-        self._obs_low, self._obs_high = self.observation_space.low, self.observation_space.high
+        self._obs_lo = self.observation_space.low.astype(float).tolist()  # float32 numbers, as floats
+        self._obs_hi = self.observation_space.high.astype(float).tolist()
         # the gating table as masks, one per (L, C, R) "close" combination (gating.safe_mask)
         self._mask_of = {}
         for combo in itertools.product((False, True), repeat=3):
@@ -182,35 +185,92 @@ class EvoBotEnv(gym.Env):
         self._stimuli = [(s.center[0], s.center[1], s.radius) for s in L.stimuli]
         self.world = World(L, self.timing, physics)
         self._wheel_radius = self.world.model.wheel_radius
+        self._n_ir = len(self.world.model.sensor_poses)
+        self._own_draws = False
         self._control_dt = self.timing.control_dt
         self._view = None
         self._est: PoseEstimator | None = None
         self._steps = 0
 
     # ------------------------------------------------------------------ internals
+    # One control step in stages (step() calls them in this order; `bench env` times each):
+    # _draws, World.step, the PyBullet queries, _localize, _sense_ir, _gating, _env_bits,
+    # _rewards, _obs, _info (with _features).
+    def _draws(self) -> list[float] | None:
+        """This control step's standard normals in one call: the estimator's
+        (:meth:`PoseEstimator.draws`), then the 3 IR readings'; the numbers separate
+        ``rng.normal(0, sigma)`` calls would scale, in that order (numpy's normal is
+        ``0 + sigma z``).  ``None`` for an estimator that draws its own (the "evobot"
+        profile): then it and the IR read draw from ``self.np_random`` as before.
+        """
+        if self._own_draws:
+            return self.np_random.standard_normal(self._est.draws() + self._n_ir).tolist()
+        return None
+
+    def _localize(self, d_left: float, d_right: float, pose: list[float], z: list[float] | None) -> list[float]:
+        """The estimator's step (encoders -> EKF predict, IMU yaw / fix -> update): the
+        estimate ``[x, y, theta]`` as floats.  ``pose``: the true ``[x, y, yaw]`` as floats."""
+        est = self._est
+        if z is None:
+            return est.step(d_left, d_right, pose).tolist()
+        est.predict(d_left, d_right, z)
+        est.correct(pose[0], pose[1], pose[2], z)
+        (x,), (y,), (th,) = est.ekf.x.tolist()
+        return [x, y, th]
+
+    def _sense_ir(self, true_d: list[float] | None = None, z: list[float] | None = None,
+                  frame: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """The IR range model on the rays' exact distances ``true_d`` (cast here if ``None``):
+        noise from ``z``'s last three standard normals, else drawn from ``self.np_random``."""
+        ir = self.world.ir
+        if z is None:
+            self._ranges, self._detected = ir.read_lists(self.np_random, frame, true_d)
+        else:
+            self._ranges, self._detected = ir.model.measure_lists(true_d, z[-self._n_ir:])
+
+    def _gating(self) -> None:
+        """The paper's gating of the state read: which sensors are "close", the safe mask of
+        the next step's actions, the gating pattern and the "close" state."""
+        r0, r1, r2 = self._ranges
+        combo = (r0 <= CLOSE_RANGE_M, r1 <= CLOSE_RANGE_M, r2 <= CLOSE_RANGE_M)
+        self._mask = self._mask_of[combo]  # read-only; copied into info
+        self._gate = 4 * combo[0] + 2 * combo[1] + combo[2]  # agents.features.gate_pattern
+        self._close = combo[0] or combo[1] or combo[2]
+
+    def _env_bits(self, xs: list[float] | None = None) -> None:
+        """The goal-test pose (the estimate ``xs``, or the true pose) and the environment bits there."""
+        if self.goal_source == "estimate":
+            x, y = self._est.ekf.x[:2, 0].tolist() if xs is None else xs[:2]
+        else:
+            x, y = float(self._pose[0]), float(self._pose[1])
+        self._at_xy = (x, y)
+        # geometry.in_circles' closed discs, in scalars
+        self._bits = [1.0 if (x - cx) * (x - cx) + (y - cy) * (y - cy) <= rad * rad else 0.0
+                      for cx, cy, rad in self._stimuli]
+
     def _read(self, pose: np.ndarray, frame: tuple[np.ndarray, np.ndarray] | None = None,
               xs: list[float] | None = None, true_d: list[float] | None = None) -> None:
         """Sense at the current state (true ``pose``): IR reading, safe mask, bits.
 
         ``frame``: the robot's base frame in this state, ``xs`` the estimate as floats,
-        ``true_d`` the rays' exact distances, if the caller has them (else queried).  The
-        readings and bits are kept as Python lists (``info`` gets fresh arrays of them).
+        ``true_d`` the rays' exact distances, if the caller has them (else queried); the IR
+        noise is drawn here.  The readings and bits are kept as Python lists (``info`` gets
+        fresh arrays of them).
         """
         self._pose = pose
-        self._ranges, self._detected = ranges, _ = self.world.ir.read_lists(self.np_random, frame, true_d)
-        r0, r1, r2 = ranges
-        combo = (r0 <= CLOSE_RANGE_M, r1 <= CLOSE_RANGE_M, r2 <= CLOSE_RANGE_M)
-        self._mask = self._mask_of[combo]  # read-only; copied into info
-        self._gate = 4 * combo[0] + 2 * combo[1] + combo[2]  # agents.features.gate_pattern
-        self._close = r0 <= CLOSE_RANGE_M or r1 <= CLOSE_RANGE_M or r2 <= CLOSE_RANGE_M
-        if self.goal_source == "estimate":
-            x, y = self._est.ekf.x[:2, 0].tolist() if xs is None else xs[:2]
-        else:
-            x, y = float(pose[0]), float(pose[1])
-        self._at_xy = (x, y)
-        # geometry.in_circles' closed discs, in scalars
-        self._bits = [1.0 if (x - cx) * (x - cx) + (y - cy) * (y - cy) <= rad * rad else 0.0
-                      for cx, cy, rad in self._stimuli]
+        self._sense_ir(true_d, None, frame)
+        self._gating()
+        self._env_bits(xs)
+
+    def _rewards(self, held: bool) -> tuple[float, bool, bool, list[float], list[bool]]:
+        """Reward, terminated, truncated, and every row's reward and goal test (row 0: own task)."""
+        reached = self._goal_test()
+        penalty = CLOSE_PENALTY if (self._close or held) else STEP_REWARD
+        rewards = [GOAL_REWARD if hit else penalty for hit in reached]
+        reward = float(rewards[0]) if self._own else float(penalty)
+        terminated = bool(self._own and self.terminate_on_goal and reached[0])
+        truncated = not terminated and self._steps >= self.max_episode_steps
+        return reward, terminated, truncated, rewards, reached
 
     def _goal_test(self) -> list[bool]:
         """Whether the goal-test pose lies in each goal's closed disc (row 0: the own task).
@@ -248,18 +308,25 @@ class EvoBotEnv(gym.Env):
         return f
 
     def _obs(self, xs: list[float] | None = None) -> np.ndarray:
-        """The estimate as float32 clipped into the Box (a new array)."""
-        o = np.array(self._est.ekf.x[:3, 0].tolist() if xs is None else xs, dtype=np.float32)
-        np.maximum(o, self._obs_low, out=o)
-        return np.minimum(o, self._obs_high, out=o)
+        """The estimate as float32 clipped into the Box (a new array).
+
+        Clipped on the floats, then cast: the numbers of ``np.minimum(np.maximum(float32(x),
+        low), high)`` bit for bit (the bounds are float32 numbers and rounding is monotone;
+        a tie returns the bound, as numpy does, so -0.0 becomes 0.0 at ``low = 0``; NaN stays).
+        """
+        if xs is None:
+            xs = self._est.ekf.x[:3, 0].tolist()
+        return np.array([lo if v <= lo else (hi if v >= hi else v)
+                         for v, lo, hi in zip(xs, self._obs_lo, self._obs_hi)], dtype=np.float32)
 
     def _info(self, rewards: list[float], reached: list[bool], held: bool, xs: list[float],
-              estimate: np.ndarray) -> dict[str, Any]:
-        """The info dict (module docstring); ``estimate``: a fresh array the env does not keep."""
+              features: np.ndarray) -> dict[str, Any]:
+        """The info dict (module docstring), fresh arrays; ``xs``: the estimate as floats,
+        ``features``: :meth:`_features` of it (a fresh array)."""
         k = 1 if self._own else 0
         return {
             "pose": self._pose.copy(),
-            "estimate": estimate,
+            "estimate": np.array(xs),
             "covariance": self._est.ekf.cov,
             "ir_ranges": np.array(self._ranges),
             "ir_detected": np.array(self._detected, dtype=bool),
@@ -268,7 +335,7 @@ class EvoBotEnv(gym.Env):
             "gate_pattern": self._gate,
             "held": bool(held),
             "env_bits": np.array(self._bits, dtype=float),
-            "features": self._features(xs),
+            "features": features,
             "task_rewards": np.array(rewards[k:], dtype=float),
             "task_reached": np.array(reached[k:], dtype=bool),
             "time_s": self._steps * self._control_dt,
@@ -298,11 +365,11 @@ class EvoBotEnv(gym.Env):
                                        self.timing.control_dt, self.np_random, x0=pose)
         self._wheels = w.robot.wheel_angle_pair()
         self._steps = 0
+        self._own_draws = isinstance(self._est, PoseEstimator)  # _draws
         self._read(*w.robot.pose2d_and_frame())
         n = len(self._goals)
-        est = self._est.ekf.pose
-        xs = est.tolist()
-        return self._obs(xs), self._info([0.0] * n, [False] * n, False, xs, est)
+        xs = self._est.ekf.x[:3, 0].tolist()
+        return self._obs(xs), self._info([0.0] * n, [False] * n, False, xs, self._features(xs))
 
     def step(self, action) -> tuple[np.ndarray, float, bool, bool, dict]:
         """One control step (1/3 s): gating, physics, EKF, sensing, rewards (module docstring)."""
@@ -311,30 +378,27 @@ class EvoBotEnv(gym.Env):
         if not (type(action) is int and 0 <= action < N_ACTIONS) and not self.action_space.contains(action):
             raise ValueError(f"invalid action {action!r} for {self.action_space}")
         a = int(action)
-        held = not self._mask[a]
+        held = not self._mask[a]  # the gating of the state s read at the last step
+        z = self._draws()  # before the physics: the numbers do not depend on it
         w = self.world
         w.step(None if held else a)
         robot = w.robot
-        # the PyBullet queries first: one base-pose query for the EKF and the rays; the
-        # rays are cast now, their noise drawn after the EKF's (the order of the draws)
+        # the PyBullet queries first: one base-pose query for the EKF and the rays
         pose, frame = robot.pose2d_and_frame()
+        self._pose = pose
         true_d = w.ir.true_distance_list(frame)
         wl, wr = robot.wheel_angle_pair()  # encoders: travel = angle change x radius
         wl0, wr0 = self._wheels
         rad = self._wheel_radius
         self._wheels = (wl, wr)
         self._steps += 1
-        # the estimate [x, y, theta] (a fresh array: it goes into info as it is)
-        est = self._est.step((wl - wl0) * rad, (wr - wr0) * rad, pose)
-        xs = est.tolist()
-        self._read(pose, frame, xs, true_d)
-        reached = self._goal_test()
-        penalty = CLOSE_PENALTY if (self._close or held) else STEP_REWARD
-        rewards = [GOAL_REWARD if hit else penalty for hit in reached]
-        reward = float(rewards[0]) if self._own else float(penalty)
-        terminated = bool(self._own and self.terminate_on_goal and reached[0])
-        truncated = not terminated and self._steps >= self.max_episode_steps
-        return self._obs(xs), reward, terminated, truncated, self._info(rewards, reached, held, xs, est)
+        xs = self._localize((wl - wl0) * rad, (wr - wr0) * rad, pose.tolist(), z)
+        self._sense_ir(true_d, z)
+        self._gating()
+        self._env_bits(xs)
+        reward, terminated, truncated, rewards, reached = self._rewards(held)
+        return (self._obs(xs), reward, terminated, truncated,
+                self._info(rewards, reached, held, xs, self._features(xs)))
 
     def overlay(self, text: str = ""):
         """The :class:`evobot_sim.render.Overlay` of the current state."""

@@ -38,23 +38,29 @@ ground truth).  ``yaw_sigma_rad`` defaults to ``evobot_sim/params/evobot.json``
 (:mod:`evobot_sim.robot.params`); :meth:`LocalizationNoise.fitted` takes every number from it.
 The filter assumes the same numbers it is fed (a matched filter).
 
-Cost (issue 4's speed target): one control step is one filterpy ``predict`` and one
+Cost (issues 4 and 19): one control step is one filterpy ``predict`` and one
 filterpy ``update``; around them everything is scalar arithmetic on Python floats
 (``F``, ``V``, ``M``, ``u`` and ``z`` are preallocated and written in place -- filterpy
 keeps no reference to ``u`` or ``z``, it deep-copies ``z`` into ``self.z`` -- ``x`` moved
 in place, the heading wrapped with ``math.remainder`` inside :meth:`PoseEKF.predict_x`,
-before filterpy copies ``x`` into ``x_prior``), in the same order of operations as the
+before filterpy copies ``x`` into ``x_prior``, and after the update in ``x`` and in the
+fresh ``x_post`` filterpy has just made, in place), in the same order of operations as the
 matrix form, so the numbers are bit for bit those of the plain form
 (``tests/test_localization.py`` checks it against a reference that builds every matrix
-afresh).  The step's noise comes from one ``standard_normal`` call, scaled as
-``rng.normal(0, sigma)`` scales it (``0 + sigma z``; checked against separate calls
-there).  The products of matrices (``V M V^T`` here, ``F P F^T`` and the update in
-filterpy) stay numpy products: BLAS rounds them differently from a scalar sum
-(``np.dot`` here, as filterpy: the BLAS calls of ``@``, checked equal there).
-Measured (one core, Python 3.11): :meth:`PoseEstimator.step` ~31 us in isolation (~39
-before this form), of which filterpy's own ``predict`` and ``update`` code (scipy's
-``inv`` included) is ~25 us; in the env, right after 80 physics steps have evicted the
-caches, ~65 us.
+afresh; ``tests/test_env_overhead.py`` compares every attribute of filterpy's bookkeeping,
+priors and posteriors included, over a seeded 900-step run).  The step's noise comes from
+one ``standard_normal`` call, scaled as ``rng.normal(0, sigma)`` scales it (``0 + sigma
+z``; checked against separate calls there); :meth:`PoseEstimator.predict` and
+:meth:`PoseEstimator.correct` take those numbers from a caller that draws them itself (the
+env draws the IR's with them, :meth:`PoseEstimator.draws` says how many).  The products of
+matrices (``V M V^T`` here, ``F P F^T`` and the update in filterpy) stay numpy products:
+BLAS rounds them differently from a scalar sum (``ndarray.dot`` here, the BLAS calls of
+``@``, checked equal there).  What is left is filterpy's own: its ``update`` (scipy's
+general ``inv`` of the 1 x 1 or 3 x 3 ``S``, the ``deepcopy`` of ``z``, the prior and
+posterior copies) and ``predict``; ``ExtendedKalmanFilter`` offers no hook for its
+inverse (``KalmanFilter.inv`` exists, the EKF calls ``scipy.linalg.inv`` directly), so it
+stays.  In the env, right after 80 physics steps have evicted the caches, the EKF is the
+largest part of the step's overhead (``docs/env_overhead.md`` has the measured breakdown).
 """
 
 from __future__ import annotations
@@ -223,7 +229,7 @@ class PoseEKF(ExtendedKalmanFilter):
         V[1, 0] = dt * s
         V[1, 1] = vdt * dt / 2.0 * c
         V[2, 1] = dt
-        self.Q = np.dot(np.dot(V, self.M), V.T)  # V @ M @ V.T: the same dgemm calls, less overhead
+        self.Q = V.dot(self.M).dot(V.T)  # V @ M @ V.T: the same dgemm calls, less overhead
         # x = f(x, u) in place (x_prior and x_post are copies), the heading wrapped here,
         # before filterpy's predict copies x into x_prior
         x[0, 0] = x0 + vdt * c
@@ -256,9 +262,9 @@ class PoseEKF(ExtendedKalmanFilter):
 
     def _update_wrapped(self, z, HJacobian, h, R):
         self.update(z, HJacobian, h, R=R, residual=_residual_first_angle)
-        x = self.x
-        x[2, 0] = math.remainder(x[2, 0], _TWO_PI)
-        self.x_post = x.copy()
+        # the heading wrapped in x and in x_post (filterpy's own fresh copy of x, set by
+        # this update: its one number written in place instead of a second copy)
+        self.x[2, 0] = self.x_post[2, 0] = math.remainder(self.x[2, 0], _TWO_PI)
 
     def update_heading(self, yaw: float) -> None:
         """Correct with a yaw measurement (rad); ``R`` = ``sigma_yaw^2``."""
@@ -339,32 +345,51 @@ class PoseEstimator:
         """The simulated IMU yaw bias now (rad)."""
         return self.drift_sign * self.noise.yaw_drift_rad_per_s * self.steps * self.control_dt
 
+    def draws(self) -> int:
+        """How many standard normals the next :meth:`step` draws: 3 (two encoders and the
+        yaw), 5 on a position-fix step (and the fix's x and y)."""
+        s = self.steps + 1
+        return 5 if self.fix_every and s % self.fix_every == 0 else 3
+
     def step(self, d_left_true: float, d_right_true: float, true_pose) -> np.ndarray:
         """Measure (noisy encoders, yaw, maybe a fix), predict and update; return estimate.
 
         ``d_*_true`` are the wheels' true travel (m) over the last control step
         (wheel joint angle change x radius); ``true_pose`` is ``[x, y, yaw]``.
         """
-        n, rng, ekf = self.noise, self.rng, self.ekf
-        true_pose = np.asarray(true_pose, dtype=float)
-        self.steps = steps = self.steps + 1
-        fix = self.fix_every and steps % self.fix_every == 0
         # the step's draws in one call, in the order of separate rng.normal(0, s) calls:
         # numpy's normal is loc + scale * (the next standard normal), here loc = 0
         # (tests/test_localization.py checks the numbers against the separate calls)
-        z = rng.standard_normal(5 if fix else 3).tolist()
+        z = self.rng.standard_normal(self.draws()).tolist()
+        x, y, yaw = (float(v) for v in np.asarray(true_pose, dtype=float).reshape(3))
+        self.predict(d_left_true, d_right_true, z)
+        self.correct(x, y, yaw, z)
+        return self.ekf.x[:, 0].copy()
+
+    def predict(self, d_left_true: float, d_right_true: float, z) -> None:
+        """The encoders' reading of the true travel and the EKF's predict (one control step).
+
+        ``z``: this step's :meth:`draws` standard normals (a list of floats, drawn by the
+        caller from :attr:`rng`); ``z[0]``, ``z[1]`` are the encoders'.  Starts a step:
+        :attr:`steps` counts it.
+        """
+        n = self.noise
+        self.steps += 1
         dl = float(d_left_true + (0.0 + n.odom_frac * abs(d_left_true) * z[0]))
         dr = float(d_right_true + (0.0 + n.odom_frac * abs(d_right_true) * z[1]))
         self.last_odometry = (dl, dr)
-        ekf.predict_odometry(dl, dr, self.control_dt)
+        self.ekf.predict_odometry(dl, dr, self.control_dt)
+
+    def correct(self, x: float, y: float, yaw: float, z) -> None:
+        """The IMU yaw (and, on a fix step, the position fix) of the true pose ``(x, y, yaw)``
+        and the EKF's update; ``z[2]`` is the yaw's standard normal, ``z[3]``, ``z[4]`` the fix's."""
+        n, ekf, steps = self.noise, self.ekf, self.steps
         bias = self.drift_sign * n.yaw_drift_rad_per_s * steps * self.control_dt  # self.yaw_bias
-        yaw = math.remainder(float(true_pose[2]) + bias + (0.0 + n.yaw_sigma_rad * z[2]), _TWO_PI)
-        if fix:
+        yaw = math.remainder(yaw + bias + (0.0 + n.yaw_sigma_rad * z[2]), _TWO_PI)
+        if self.fix_every and steps % self.fix_every == 0:
             sf = n.fix_sigma_m
-            self.last_fix = np.array([float(true_pose[0]) + (0.0 + sf * z[3]),
-                                      float(true_pose[1]) + (0.0 + sf * z[4])])
+            self.last_fix = np.array([x + (0.0 + sf * z[3]), y + (0.0 + sf * z[4])])
             ekf.update_heading_position(yaw, self.last_fix)
         else:
             self.last_fix = None
             ekf.update_heading(yaw)
-        return ekf.x[:, 0].copy()

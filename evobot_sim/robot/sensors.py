@@ -109,6 +109,17 @@ class IRModel:
             return self._measure_few(d, noise)
         return self._measure_array(d, noise)
 
+    def measure_lists(self, true_d: list[float], z: list[float]) -> tuple[list[float], list[bool]]:
+        """:meth:`measure` on lists of Python floats, given each reading's standard normal ``z``.
+
+        The noise is ``0.0 + sigma_x * z``, as ``rng.normal(0.0, sigma_x)`` forms it from the
+        generator's next standard normal, so a caller that draws ``z`` itself (the env draws a
+        whole control step's noise in one call) gets :meth:`measure`'s numbers bit for bit
+        (``tests/test_sensors.py``).  Returns ``(ranges, detected)`` as lists.
+        """
+        s = self.sigma_x
+        return self._measure_lists(true_d, [0.0 + s * zi for zi in z])
+
     def _measure_array(self, d: np.ndarray, noise: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The range model on arrays: transfer curve, ADC noise and quantisation, cut-off."""
         x = self.k_m / np.maximum(d, self.min_range_m)  # inf (no hit) -> 0: dark
