@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from pathlib import Path
 
 from evobot_sim import __version__
 from evobot_sim.commands.argcheck import Parser, check_args
@@ -31,6 +32,7 @@ COMMAND_MODULES = [
     "evobot_sim.commands.check",
     "evobot_sim.commands.ablation",
     "evobot_sim.commands.source_grid",
+    "evobot_sim.commands.report",
 ]
 
 
@@ -49,6 +51,22 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _report_page(args) -> None:
+    """Issue 20: a command that wrote a results folder also writes its ``report.html``; its path is the last line."""
+    if args.command == "report":
+        return
+    folder = getattr(args, "out", None) if args.command != "calibrate" else getattr(args, "report", None)
+    if not folder or not Path(folder).is_dir():
+        return
+    from evobot_sim.report_html import write_report_html
+
+    try:
+        page = write_report_html(folder)
+    except input_errors():  # nothing this page knows how to show (e.g. frames only)
+        return
+    print(f"report: {page}", file=sys.stderr if getattr(args, "json", False) else sys.stdout)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -57,7 +75,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         check_args(args)
-        return int(args.func(args) or 0)
+        from evobot_sim.results import record_command
+
+        record_command(sys.argv[1:] if argv is None else argv)
+        rc = int(args.func(args) or 0)
+        if rc == 0:
+            _report_page(args)
+        return rc
     except input_errors() as exc:
         print(f"evobot-sim: error: {exc}", file=sys.stderr)
         return 2

@@ -1,4 +1,4 @@
-"""Offscreen top-view frames of the arena with opencv overlays; an atomic mp4 writer.
+"""Offscreen top-view frames of the arena with opencv overlays; an atomic video writer.
 
 Frames (issue 4): PyBullet's ``ER_TINY_RENDERER`` (CPU, works in ``p.DIRECT``) renders a
 perspective top view (default 320 x 240) from :data:`CAMERA_HEIGHT_M` above the arena
@@ -17,9 +17,10 @@ through the very view and projection matrices given to ``getCameraImage``):
 * an optional line of text (time, reward) at the top left.
 
 Frames are RGB ``uint8`` arrays ``(height, width, 3)`` (gymnasium's ``rgb_array``).
-:class:`Mp4Writer` encodes them with ``cv2.VideoWriter`` (fourcc ``mp4v``) into a
+:class:`Mp4Writer` encodes them with ``cv2.VideoWriter`` (fourcc ``mp4v`` unless told) into a
 temporary file next to the destination and ``os.replace``'s it there on success, so
-a crash never leaves a half-written video.
+a crash never leaves a half-written video; :func:`browser_video` picks the first codec of
+:data:`BROWSER_CODECS` this OpenCV writes (H.264 mp4, else VP8 WebM), so a report page plays it.
 """
 
 from __future__ import annotations
@@ -35,7 +36,8 @@ import numpy as np
 from agents.atomic_io import create_temp, remove_stale_temps
 from arena.layout import Circle, Layout
 
-__all__ = ["CAMERA_HEIGHT_M", "Overlay", "TopView", "Mp4Writer", "encode_png", "ray_colour"]
+__all__ = ["BROWSER_CODECS", "CAMERA_HEIGHT_M", "Overlay", "TopView", "Mp4Writer", "browser_video", "encode_png",
+           "ray_colour"]
 
 CAMERA_HEIGHT_M = 4.0
 _NEAR, _FAR = 0.5, 10.0
@@ -224,36 +226,40 @@ def encode_png(rgb: np.ndarray) -> bytes:
 
 
 class Mp4Writer:
-    """``cv2.VideoWriter`` (fourcc ``mp4v``) into a temporary file, ``os.replace``'d on close.
+    """``cv2.VideoWriter`` (fourcc ``mp4v`` unless told) into a temporary file, ``os.replace``'d on close.
 
     Use as a context manager; if the block raises, the temporary file is removed and
-    nothing at ``path`` changes.
+    nothing at ``path`` changes.  :func:`browser_video` picks a codec browsers play.
 
     Parameters
     ----------
     path : path-like
-        Destination ``.mp4``.
+        Destination; its suffix is the container (``.mp4``, ``.webm``).
     fps : float
         Frame rate (the env's control rate shows the run in real time).
     size : (int, int)
         ``(width, height)`` of every frame.
+    fourcc : str
+        OpenCV's four-character codec code (``mp4v``, ``avc1``, ``VP80``, ...).
     """
 
-    def __init__(self, path: str | os.PathLike, fps: float, size: tuple[int, int]):
+    def __init__(self, path: str | os.PathLike, fps: float, size: tuple[int, int], fourcc: str = "mp4v"):
         import cv2
 
         self.path = Path(path)
+        self.fourcc = fourcc
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        remove_stale_temps(self.path, ".tmp.mp4")  # a killed render's leftovers (agents.atomic_io)
-        fd, tmp = create_temp(self.path.parent, self.path.name, ".tmp.mp4")  # OpenCV picks the container by suffix
+        suffix = f".tmp{self.path.suffix}"  # OpenCV picks the container by the suffix
+        remove_stale_temps(self.path, suffix)  # a killed render's leftovers (agents.atomic_io)
+        fd, tmp = create_temp(self.path.parent, self.path.name, suffix)
         os.close(fd)
         self._tmp = Path(tmp)
         self.size = (int(size[0]), int(size[1]))
         self.frames = 0
-        self._vw = cv2.VideoWriter(str(self._tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), self.size)
+        self._vw = cv2.VideoWriter(str(self._tmp), cv2.VideoWriter_fourcc(*fourcc), float(fps), self.size)
         if not self._vw.isOpened():
             self._tmp.unlink(missing_ok=True)
-            raise RuntimeError("opencv cannot write mp4v video here (no FFmpeg backend?)")
+            raise RuntimeError(f"opencv cannot write {fourcc} video into {self.path.suffix} here")
 
     def write(self, rgb: np.ndarray) -> None:
         if rgb.shape[1::-1] != self.size:
@@ -288,3 +294,34 @@ class Mp4Writer:
             self.close()
         else:
             self.abort()
+
+
+# What browsers play, best first (issue 20).  Measured with opencv-python-headless's FFmpeg build
+# here: avc1 (H.264) is refused (its only encoder is h264_v4l2m2m, which needs a device), VP80 in
+# WebM writes and plays in Chromium (0.8 s for 45 frames at 320x240), VP90 too but 7x slower; mp4v
+# (MPEG-4 Part 2) always writes, and no browser plays it.
+BROWSER_CODECS = (("avc1", ".mp4"), ("VP80", ".webm"), ("mp4v", ".mp4"))
+
+
+def browser_video(folder: str | os.PathLike, stem: str, fps: float, size: tuple[int, int]) -> Mp4Writer:
+    """An atomic video writer for ``folder/stem.<ext>`` with the first of :data:`BROWSER_CODECS` OpenCV can write.
+
+    Its ``path`` says which file it writes (``run.mp4`` with H.264, else ``run.webm``, else an
+    mp4v ``run.mp4``) and ``fourcc`` which codec.
+    """
+    import cv2
+
+    last = None
+    for fourcc, ext in BROWSER_CODECS:
+        try:
+            quiet = cv2.utils.logging.getLogLevel() if hasattr(cv2, "utils") else None
+            if quiet is not None:
+                cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)  # the refused codecs' FFmpeg noise
+            try:
+                return Mp4Writer(Path(folder) / f"{stem}{ext}", fps, size, fourcc)
+            finally:
+                if quiet is not None:
+                    cv2.utils.logging.setLogLevel(quiet)
+        except RuntimeError as exc:
+            last = exc
+    raise RuntimeError(f"opencv can write none of {[c for c, _ in BROWSER_CODECS]} here: {last}")

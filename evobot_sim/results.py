@@ -92,5 +92,20 @@ def write_csv(path: Path, header: list[str], rows) -> None:
     atomic_write_text(path, buf.getvalue())
 
 
+_COMMAND: list[str] = []  # the command line of this process's `evobot-sim` call (cli.main records it)
+
+
+def record_command(argv: list[str]) -> None:
+    """Remember the command line, for every summary this process writes (and its report.html)."""
+    _COMMAND[:] = ["evobot-sim", *map(str, argv)]
+
+
+def command_line() -> list[str] | None:
+    return list(_COMMAND) or None
+
+
 def write_summary(out: Path, summary: dict) -> None:
+    """``out/summary.json``, atomically, with the command line that made it when there was one."""
+    if command_line() and "command" not in summary:
+        summary = {"command": command_line(), **summary}
     atomic_write_json(out / "summary.json", summary)

@@ -172,3 +172,26 @@ def test_mp4_writer_removes_a_killed_renders_temp_file(tmp_path):
         w.write(np.zeros((48, 64, 3), np.uint8))
     assert not stale.exists() and other.exists() and (tmp_path / "run.mp4").stat().st_size > 0
     assert sorted(p.name for p in tmp_path.iterdir()) == [".other.mp4.1.0123456789ab.tmp.mp4", "run.mp4"]
+
+
+def test_browser_video_writes_the_first_codec_opencv_has_and_it_reads_back(tmp_path):
+    """Issue 20: a report's video is H.264 mp4 or VP8 WebM where OpenCV writes them, mp4v only as a last resort."""
+    import cv2
+
+    from evobot_sim.render import BROWSER_CODECS, browser_video
+
+    with browser_video(tmp_path, "run", 3, (64, 48)) as w:
+        for i in range(6):
+            w.write(np.full((48, 64, 3), 40 * i, np.uint8))
+    assert (w.fourcc, w.path.suffix) in BROWSER_CODECS and w.path.parent == tmp_path and w.path.stem == "run"
+    for fourcc, ext in BROWSER_CODECS[:BROWSER_CODECS.index((w.fourcc, w.path.suffix))]:  # every better codec is refused
+        probe = cv2.VideoWriter(str(tmp_path / f"probe{ext}"), cv2.VideoWriter_fourcc(*fourcc), 3.0, (64, 48))
+        assert not probe.isOpened(), fourcc
+        probe.release()
+    assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith("probe")) == [w.path.name]  # no temp left
+    cap = cv2.VideoCapture(str(w.path))
+    n = 0
+    while cap.read()[0]:
+        n += 1
+    cap.release()
+    assert n == 6

@@ -29,7 +29,9 @@ def test_study_discovers_tasks_builds_a_kb_and_writes_the_report(study):
     assert set(s["source_tasks"]) <= {"S1", "S2", "S3"}
     kb = KnowledgeBase.load(out / "knowledge_base.npz")
     assert kb.n_nodes >= 4 and kb.dim == 5 * 803
-    for f in ("clusters.png", "som_map.png", "returns.png", "curves.png", "runs.csv", "returns.csv", "summary.json", "run.mp4"):
+    video = s["media"][-1]  # the first codec of BROWSER_CODECS this OpenCV writes (VP8 WebM here: no H.264 encoder)
+    assert video in ("run.mp4", "run.webm") and [m for m in s["media"] if m.startswith("run.")] == [video]
+    for f in ("clusters.png", "som_map.png", "returns.png", "curves.png", "runs.csv", "returns.csv", "summary.json", video):
         assert (out / f).stat().st_size > 0, f
     on_disk = json.loads((out / "summary.json").read_text())
     for t in ("T1", "T2"):

@@ -20,6 +20,8 @@ import argparse
 import json
 import sys
 
+from agents.features import ROBOT_REPRESENTATIONS
+
 from evobot_sim.errors import InputError
 
 
@@ -48,7 +50,7 @@ def register(sub) -> None:
     s.add_argument("--physics", choices=("default", "fast"), default=None)
     s.add_argument("--localization", choices=("tracked", "evobot"), default=None,
                    help="EKF profile (default: the study's; else the env's own noise model)")
-    s.add_argument("--representation", choices=("bins", "tiles", "tabular"), default=None,
+    s.add_argument("--representation", choices=ROBOT_REPRESENTATIONS, default=None,
                    help="state features of EvoBotEnv (default: the study's; else bins)")
     s.add_argument("--mask-unsafe", action="store_true",
                    help="diagnostic: greedy among the gating's safe actions (both policies)")

@@ -36,14 +36,13 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.atomic_io import atomic_write_json
 from agents.features import FeatureSpec
 from agents.gsom import GSOMConfig
 from agents.knowledge_base import KnowledgeBase
 from agents.qlearning import QLambdaConfig
 
 from evobot_sim import plots
-from evobot_sim.results import mean_ci95, paired_auc, versions, write_csv
+from evobot_sim.results import mean_ci95, paired_auc, versions, write_csv, write_summary
 from evobot_sim.studies.report import arm_of
 from evobot_sim.studies.robot_study import (RobotStudyConfig, _explore_job, _save_source_weights, _target_jobs,
                                             arena_summary, check_goals, check_sources, source_names)
@@ -182,7 +181,7 @@ def run_ablation(cfg: AblationConfig, out_dir: str | Path, workers: int = 2, pro
     # 5. report
     summary = _report(cfg, out, studies, jobs, results, source, arena_check, names_of)
     summary.update({"wall_time_s": round(time.perf_counter() - t0, 2), "workers": workers, "backend": backend})
-    atomic_write_json(out / "summary.json", summary)
+    write_summary(out, summary)
     return summary
 
 

@@ -7,11 +7,12 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.atomic_io import atomic_write_bytes, atomic_write_json
+from agents.atomic_io import atomic_write_bytes
 from agents.similarity import cosine_to_rows
 
 from evobot_sim import plots
 from evobot_sim.results import mean_ci95, versions, write_csv
+from evobot_sim.results import write_summary as _write_summary
 from evobot_sim.studies.transfer_verdicts import transfer_verdicts
 
 PAPER = ("Paper (Fig. of robot results): all average returns are negative; SOM-based exploration "
@@ -146,14 +147,14 @@ def _video(cfg, out: Path, res, steps: int = 45) -> list[str]:
     if res is None or "weights_T1_run0" not in res:
         return []
     from evobot_sim.envs.evobot import EvoBotEnv
-    from evobot_sim.render import Mp4Writer, encode_png
+    from evobot_sim.render import browser_video, encode_png
 
     W = np.asarray(res["weights_T1_run0"])
     env = EvoBotEnv(arena=cfg.arena, task=cfg.targets[0], tasks=(), physics=cfg.physics, render_mode="rgb_array",
                     localization_profile=cfg.localization, representation=cfg.representation)
     _, info = env.reset(seed=cfg.seed)
     written = []
-    with Mp4Writer(out / "run.mp4", fps=cfg.control_hz, size=env.render_size) as mp4:
+    with browser_video(out, "run", fps=cfg.control_hz, size=env.render_size) as mp4:
         for i in range(steps):
             frame = env.render()
             mp4.write(frame)
@@ -164,8 +165,10 @@ def _video(cfg, out: Path, res, steps: int = 45) -> list[str]:
             if term or trunc:
                 break
     env.close()
-    return written + ["run.mp4"]
+    for other in {"run.mp4", "run.webm"} - {mp4.path.name}:  # an older run's video in the other container
+        (out / other).unlink(missing_ok=True)
+    return written + [mp4.path.name]
 
 
 def write_summary(out: Path, summary: dict) -> None:
-    atomic_write_json(out / "summary.json", summary)
+    _write_summary(out, summary)

@@ -18,9 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.atomic_io import atomic_write_json
 
-from evobot_sim.results import versions, write_csv
+from evobot_sim.results import versions, write_csv, write_summary
 from evobot_sim.robot.world import resolve_layout
 from evobot_sim.runner import Job, run_jobs
 from evobot_sim.studies.robot_config import RobotStudyConfig
@@ -93,5 +92,5 @@ def run_source_grid(cfg: SourceGridConfig, out_dir, workers: int = 2, progress: 
     write_csv(out / "source_grid.csv", header, rows)
     result = {"study": "source_grid", "config": cfg.to_dict(), "rows": summary, "versions": versions(),
               "wall_time_s": round(time.perf_counter() - t0, 1)}
-    atomic_write_json(out / "summary.json", result)
+    write_summary(out, result)
     return result
