@@ -20,12 +20,13 @@ any changed input gets a different key, so stale results are never reused.
 
 Progress: one bar counts finished jobs; a job that declares ``units`` (e.g. its
 episodes) and calls :func:`report_progress` as it goes also moves a second bar, so an
-hour-long job is not silent (process backend and in-process runs; on Ray only the job
-bar moves).  Reporting never changes a result.
+hour-long job is not silent (every backend; on Ray the counts go through a small actor).
+Reporting never changes a result.
 
 Results are identical whatever the backend and the number of workers: every job seeds its
 own generator from its kwargs, jobs never share state, and results are returned in job
-order.  ``tests/test_paper2d_runner.py`` checks 1 vs 2 workers and process vs Ray.
+order.  ``tests/test_paper2d_runner.py`` checks 1 vs 2 workers and process vs Ray,
+``tests/test_ray_cluster.py`` a two-node Ray cluster.
 
 Backends
 --------
@@ -38,9 +39,13 @@ Backends
     digit.  (The thread count is set through OpenBLAS's C API found in
     ``/proc/self/maps``; elsewhere only ``OPENBLAS_NUM_THREADS`` is set for children.)
 ``"ray"``
-    ``ray.init(num_cpus=workers, include_dashboard=False)`` (unless Ray is already
-    initialised, e.g. connected to a cluster), one remote task per job.  Ray is the
-    optional extra ``pip install 'evobot-sim[ray]'``; without it this backend raises
+    :mod:`evobot_sim.ray_backend`: one remote task per job, at most ``workers`` in
+    flight, on a private local Ray (``ray.init(address="local", num_cpus=workers)``,
+    whatever cluster the machine has recorded) or, given ``ray_address`` (the
+    ``--ray-address`` flag) or ``RAY_ADDRESS``, on that existing cluster; or on the Ray
+    this process is already connected to.  Results are cached by the driver as above;
+    a job whose worker dies is retried.  Ray is the optional extra
+    ``pip install 'evobot-sim[ray]'``; without it this backend raises
     :class:`~evobot_sim.errors.InputError`.
 """
 
@@ -66,7 +71,8 @@ from agents.atomic_io import atomic_write_bytes
 
 from evobot_sim.errors import InputError
 
-__all__ = ["Job", "job_key", "code_version", "file_sha256", "run_jobs", "report_progress", "BACKENDS", "ray_available", "single_threaded_blas"]
+__all__ = ["Job", "job_key", "code_version", "file_sha256", "run_jobs", "report_progress", "BACKENDS", "ray_available", "single_threaded_blas",
+           "ray_session"]
 
 BACKENDS = ("process", "ray")
 
@@ -263,43 +269,53 @@ def _run_process(jobs: list[Job], todo: list[int], workers: int, finish, units_b
                 units_bar.update(counter.value - units_bar.n)
 
 
-def _run_ray(jobs: list[Job], todo: list[int], workers: int, finish) -> None:
+def _call_counted(job: Job, report: Callable[[int], None] | None) -> dict:
+    """A job on a Ray worker: its :func:`report_progress` counts go to ``report``; one BLAS thread."""
+    global _PROGRESS
+    _PROGRESS = report
     try:
-        import ray
-    except ImportError:
-        raise InputError("--backend ray needs Ray, the optional extra: pip install 'evobot-sim[ray]'") from None
-    started = not ray.is_initialized()
-    if started:
-        with single_threaded_blas():
-            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, configure_logging=False)
-    try:
-        remote = ray.remote(num_cpus=1)(_call_single)
-        pending = {remote.remote(jobs[i]): i for i in todo}
-        while pending:
-            done, _ = ray.wait(list(pending), num_returns=1)
-            for ref in done:
-                res = ray.get(ref)
-                # object-store arrays are read-only views: copy them out
-                finish(pending.pop(ref), {k: np.array(v) if isinstance(v, np.ndarray) else v for k, v in res.items()})
+        return _call_single(job)
     finally:
-        if started:
-            ray.shutdown()
+        _PROGRESS = None
+
+
+def _run_ray(jobs: list[Job], todo: list[int], workers: int, finish, cache: Path | None = None, units_bar=None,
+             address: str | None = None) -> None:
+    from evobot_sim.ray_backend import run_on_ray
+
+    run_on_ray(jobs, todo, workers, finish, version=code_version, call=_call_counted, key_of=job_key,
+               blas=single_threaded_blas, cache=cache, units_bar=units_bar, address=address)
+
+
+def ray_session(backend: str, address: str | None, workers: int):
+    """One Ray connection for a whole command, so its sweeps share it (:func:`evobot_sim.ray_backend.session`).
+
+    A no-op for ``backend="process"`` (where an ``address`` is an :class:`InputError`).
+    """
+    from evobot_sim.ray_backend import session
+
+    return session(backend, address, workers, blas=single_threaded_blas)
 
 
 def run_jobs(jobs: list[Job], folder: str | Path | None = None, workers: int = 2,
-             progress: bool = True, desc: str = "jobs", backend: str = "process", unit: str = "units") -> list[dict]:
+             progress: bool = True, desc: str = "jobs", backend: str = "process", unit: str = "units",
+             ray_address: str | None = None) -> list[dict]:
     """Run ``jobs`` (resuming from ``folder/jobs`` if given) and return their results in order.
 
     Jobs are submitted in list order (put the longest first).  ``unit`` names what the
     jobs' ``units`` count (the second bar).  With one worker (or one
     job to do) they run in this process; every job runs with one BLAS thread
-    (:func:`single_threaded_blas`), wherever it runs.
+    (:func:`single_threaded_blas`), wherever it runs.  ``ray_address`` (``backend="ray"``
+    only): the cluster to run on (see :mod:`evobot_sim.ray_backend`); None: ``RAY_ADDRESS``,
+    else a private local Ray.
     """
     global _PROGRESS
     if workers < 1:
         raise InputError(f"workers must be >= 1, got {workers}")
     if backend not in BACKENDS:
         raise InputError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if ray_address and backend != "ray":
+        raise InputError(f"--ray-address {ray_address}: needs --backend ray")
     results: list[dict | None] = [None] * len(jobs)
     cache = Path(folder) / "jobs" if folder is not None else None
     todo = []
@@ -312,7 +328,7 @@ def run_jobs(jobs: list[Job], folder: str | Path | None = None, workers: int = 2
     units = sum(jobs[i].units for i in todo)
     units_bar = (tqdm(total=units, desc=f"{desc} ({unit})", unit=unit[:-1] if unit.endswith("s") else unit,
                       leave=False, position=1)
-                 if progress and units and backend != "ray" else None)
+                 if progress and units else None)
 
     def finish(i: int, res: dict) -> None:
         results[i] = res
@@ -321,7 +337,7 @@ def run_jobs(jobs: list[Job], folder: str | Path | None = None, workers: int = 2
         bar.update(1)
 
     if backend == "ray" and todo:
-        _run_ray(jobs, todo, workers, finish)
+        _run_ray(jobs, todo, workers, finish, cache, units_bar, ray_address)
     elif workers == 1 or len(todo) == 1:
         _PROGRESS = None if units_bar is None else units_bar.update
         try:

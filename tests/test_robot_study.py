@@ -105,14 +105,6 @@ def test_a_corrupt_knowledge_base_is_refused_before_any_work(tmp_path, capsys):
     assert main(["demo", "--workers", "0"]) == 2
 
 
-def test_ray_backend_gives_the_same_results(study, tmp_path):
-    pytest.importorskip("ray", reason="Ray is not installed (it is in the test extra: pip install -e .[test])")
-    out, s2 = study
-    s_ray = run_robot_study(TINY, tmp_path, workers=2, progress=False, backend="ray")
-    assert (tmp_path / "runs.csv").read_text() == (out / "runs.csv").read_text()
-    assert s_ray["backend"] == "ray"
-
-
 # ---------------------------------------------------------------- representations (issue 8), logging (issue 6)
 @pytest.fixture(scope="module")
 def tiles_study(tmp_path_factory):

@@ -47,6 +47,14 @@ def test_rewards_of_patterns_and_discs():
     assert r.tolist() == [100.0, -10.0] and reached.tolist() == [True, False]
     r, _ = pattern_rewards(np.array([0.0, 0, 0]), True, pats)
     assert r.tolist() == [-100.0, -100.0]
+    # a whole log at once is each step's rewards, stacked (the FQI learner's path)
+    bits, bad = np.array([[1.0, 0, 0], [0, 0, 0], [1.0, 1.0, 0]]), np.array([False, True, True])
+    R, D = pattern_rewards(bits, bad, pats)
+    for k in range(3):
+        rk, dk = pattern_rewards(bits[k], bool(bad[k]), pats)
+        assert R[k].tolist() == rk.tolist() and D[k].tolist() == dk.tolist()
+    assert R.tolist() == [[100.0, -10.0], [-100.0, -100.0], [100.0, 100.0]]
+    assert pattern_rewards(bits, bad, np.zeros((0, 3)))[0].shape == (3, 0)
     r, reached = disc_rewards(np.array([[0.0, 0.0], [1.0, 1.0]]), np.array([False, True]), np.array([[0.05, 0.0]]))
     assert r[:, 0].tolist() == [100.0, -100.0] and reached[:, 0].tolist() == [True, False]
 
@@ -107,9 +115,11 @@ def test_demo_runs_the_paper_and_the_working_configuration_side_by_side():
     assert (both["paper"].source_learner, both["paper"].representation) == ("online", "bins")
     assert (both["working"].source_learner, both["working"].representation) == ("fqi", "tiles_gate")
     for c in both.values():
-        assert c.strategies == DEMO_STRATEGIES and {"fixed_source", "unrelated_kb", "greedy"} <= set(c.strategies)
+        assert c.strategies == DEMO_STRATEGIES == ("epsilon_greedy", "som_advice", "greedy", "unrelated_kb")
         assert c.seed == 0 and c.explore_s == 1800.0
     one = _configs(build_parser().parse_args(["demo", "--source-learner", "fqi"]))
     assert list(one) == [""] and one[""].source_learner == "fqi" and one[""].representation == "bins"
+    more = _configs(build_parser().parse_args(["demo", "--strategies", "som_advice", "fixed_source"]))
+    assert all(c.strategies == ("som_advice", "fixed_source") for c in more.values())
     study = _configs(build_parser().parse_args(["study"]))
     assert list(study) == [""] and study[""].source_learner == "online" and study[""].runs == 10

@@ -19,6 +19,7 @@ from dataclasses import replace
 from agents.features import ROBOT_REPRESENTATIONS
 
 from evobot_sim.errors import InputError
+from evobot_sim.ray_backend import add_address_argument
 from evobot_sim.studies.robot_study import SOURCE_LEARNERS, STRATEGIES
 
 FULL = dict(targets=("T1", "T2", "T3"), budgets_s=(300.0, 1800.0))
@@ -43,6 +44,7 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--backend", choices=("process", "ray"), default="process")
+    add_address_argument(p)
     p.add_argument("--json", action="store_true", help="print the JSON summary on stdout")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=run)
@@ -50,6 +52,7 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from evobot_sim.studies.ablation import AblationConfig, run_ablation
+    from evobot_sim.runner import ray_session
 
     if args.workers < 1:
         raise InputError(f"--workers must be >= 1, got {args.workers}")
@@ -64,7 +67,8 @@ def run(args) -> int:
         raise InputError(f"ablation: {exc}") from None
     if cfg.explore_s <= 0:
         raise InputError(f"--explore-s must be positive, got {cfg.explore_s}")
-    summary = run_ablation(cfg, args.out, workers=args.workers, progress=not args.no_progress, backend=args.backend)
+    with ray_session(args.backend, args.ray_address, args.workers):
+        summary = run_ablation(cfg, args.out, workers=args.workers, progress=not args.no_progress, backend=args.backend)
     if args.json:
         json.dump(summary, sys.stdout, indent=2, default=str)
         print()

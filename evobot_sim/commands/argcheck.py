@@ -19,6 +19,7 @@ durations (``--explore-s``, ``--run-s``, ...)           finite, > 0, at most 10*
 ``--epsilon``                                          finite, 0 .. 1
 ``--thresholds`` (G_T), ``--budgets``                  finite, > 0
 GSOM ``--sigma0 --tau1 --kappa0 --tau2``                finite, > 0
+``--ray-address``                                      ``auto``, ``host:port`` or ``ray://host:port``
 =====================================================  ==========================================
 """
 
@@ -73,6 +74,12 @@ def _float(lo: float, hi: float = math.inf, lo_open: bool = False):
     return check
 
 
+def _ray_address(v) -> str | None:
+    from evobot_sim.ray_backend import check_address
+
+    return check_address(v) if isinstance(v, str) else f"must be a Ray address, got {v!r}"
+
+
 _COUNT = _int(1, 10**6)
 _POS_S = _float(0.0, _MAX_S, lo_open=True)
 _POS = _float(0.0, lo_open=True)
@@ -94,6 +101,7 @@ RULES = {
     "epsilon": _float(0.0, 1.0),
     "thresholds": _POS, "growth_threshold": _float(0.0),
     "sigma0": _POS, "tau1": _POS, "kappa0": _POS, "tau2": _POS, "h_cutoff": _float(0.0, 0.999999),
+    "ray_address": _ray_address,
 }
 #: flags that name a folder to write (an existing file there is refused)
 OUT_DIRS = ("out", "report", "dir")

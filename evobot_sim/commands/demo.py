@@ -7,11 +7,13 @@ folder gets the clusters map, the knowledge-base map, returns per target × stra
 95% CIs, learning curves, a short mp4 and frames, runs.csv and summary.json.
 
 ``demo`` is a reduced scale (30 min of exploration, 4 runs of 300 s per target × arm, the
-"fast" physics profile) in two configurations side by side, about 5 minutes on 2 cores:
+"fast" physics profile) in two configurations side by side, their jobs in one pool:
 ``paper`` (sources by online Q(λ) on the paper's 803 features) and ``working`` (sources by
 fitted Q iteration on tile coding with the gating pattern, ``tiles_gate``), each with the
-controls of issue 15 (greedy, every fixed source, an unrelated knowledge base, TD-selected
-advice); ``--representation`` / ``--source-learner`` run one configuration instead.
+arms that answer issue 15's questions: SOM advice, ε-greedy, greedy (ε = 0) and advice
+from a knowledge base of unrelated goals.  ``--strategies`` adds the other controls (every
+fixed source, TD-selected advice, ...); ``--representation`` / ``--source-learner`` run one
+configuration instead.
 ``study`` defaults to the paper's scale (1 h, 10 runs, default physics) and configuration;
 ``--kb FILE`` adds the new source tasks to a saved knowledge base (continual learning
 across studies; its feature fingerprint must be that of ``--representation``).
@@ -29,6 +31,7 @@ from dataclasses import replace
 
 from agents.features import ROBOT_REPRESENTATIONS
 
+from evobot_sim.ray_backend import add_address_argument
 from evobot_sim.studies import source_check
 from evobot_sim.studies.robot_study import DEFAULT_STRATEGIES, SOURCE_LEARNERS, STRATEGIES
 
@@ -52,15 +55,22 @@ def _add_common(p) -> None:
                         "or 'fqi' (fitted Q iteration on the logged stream)")
     p.add_argument("--backend", choices=("process", "ray"), default="process",
                    help="local process pool (default) or Ray (pip install -e .[ray]); same results")
+    add_address_argument(p)
     p.add_argument("--json", action="store_true", help="print the JSON summary on stdout")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=run)
+
+
+def _add_strategies(p, default) -> None:
+    p.add_argument("--strategies", nargs="+", choices=STRATEGIES, default=None, metavar="STRATEGY",
+                   help=f"arms to run (default: {' '.join(default)}; all: {' '.join(STRATEGIES)})")
 
 
 def register(sub) -> None:
     p = sub.add_parser("demo", help="the robot study at a reduced scale (about two minutes)", description=__doc__)
     p.add_argument("--out", default="results/demo", help="report folder (default: results/demo)")
     p.add_argument("--full", action="store_true", help="the paper's scale")
+    _add_strategies(p, DEMO_STRATEGIES)
     _add_common(p)
     p.set_defaults(scale="demo")
     q = sub.add_parser("study", help="the robot transfer study (paper scale by default)", description=__doc__)
@@ -69,16 +79,16 @@ def register(sub) -> None:
     q.add_argument("--runs", type=int, default=None, help="runs per target × strategy (paper: 10)")
     q.add_argument("--run-s", type=float, default=None, help="seconds per run (paper: 300)")
     q.add_argument("--physics", choices=("default", "fast"), default=None)
-    q.add_argument("--strategies", nargs="+", choices=STRATEGIES, default=None, metavar="STRATEGY",
-                   help=f"strategies to run (default: {' '.join(DEFAULT_STRATEGIES)}; all: {' '.join(STRATEGIES)})")
+    _add_strategies(q, DEFAULT_STRATEGIES)
     _add_common(q)
     q.set_defaults(scale="study", full=True)
 
 
 # The demo's two configurations side by side (issue 15): the paper's (online Q(lambda) sources on its 803
 # features) and the one whose sources work (fitted Q iteration on the logged exploration, features with the
-# gating pattern); both with the controls that tell goal knowledge from obstacle avoidance.
-DEMO_STRATEGIES = ("epsilon_greedy", "som_advice", "greedy", "som_advice_td", "fixed_source", "unrelated_kb")
+# gating pattern); both with the arms that tell goal knowledge from obstacle avoidance.  Every fixed source and
+# the TD-selected advice (6 more arms) would triple the demo's cost: they are in `study --strategies`.
+DEMO_STRATEGIES = ("epsilon_greedy", "som_advice", "greedy", "unrelated_kb")
 DEMO_CONFIGS = {"paper": dict(source_learner="online", representation="bins"),
                 "working": dict(source_learner="fqi", representation="tiles_gate")}
 
@@ -102,20 +112,39 @@ def _configs(args) -> dict:
 
 
 def run(args) -> int:
-    from evobot_sim.studies.robot_study import run_robot_study
+    from evobot_sim.runner import ray_session
 
+    with ray_session(args.backend, args.ray_address, args.workers):  # one Ray connection for all the sweeps
+        return _run(args)
+
+
+def _run(args) -> int:
+    import time
+
+    from evobot_sim.studies.robot_study import plan_study, run_robot_studies, run_robot_study
+
+    t0 = time.perf_counter()
     configs = _configs(args)
-    summaries = {}
-    for name, cfg in configs.items():
-        out = f"{args.out}/{name}" if name else args.out
-        summaries[name] = run_robot_study(cfg, out, workers=args.workers, progress=not args.no_progress,
-                                          kb_in=args.kb, backend=args.backend)
+    progress = not args.no_progress
+    if args.kb is not None and "" not in configs:
+        from evobot_sim.errors import InputError
+
+        raise InputError("--kb: the demo's two configurations use different features; say which with --representation")
+    if "" in configs:
+        summaries = {"": run_robot_study(configs[""], args.out, workers=args.workers, progress=progress,
+                                         kb_in=args.kb, backend=args.backend)}
+    else:  # the two configurations' jobs in one pool, cached in the demo folder
+        plans = [plan_study(cfg, f"{args.out}/{name}", args.kb) for name, cfg in configs.items()]
+        summaries = dict(zip(configs, run_robot_studies(plans, args.out, workers=args.workers, progress=progress,
+                                                        backend=args.backend)))
+    wall = round(time.perf_counter() - t0, 1)
     if args.json:
         json.dump(summaries[""] if "" in summaries else summaries, sys.stdout, indent=2, default=str)
         print()
         return 0
     for name, summary in summaries.items():
         _print(f"{args.out}/{name}" if name else args.out, name, summary)
+    print(f"{args.scale} finished in {wall} s ({args.workers} workers)")
     return 0
 
 
@@ -125,7 +154,7 @@ def _yes(v) -> str:
 
 def _print(out: str, name: str, summary: dict) -> None:
     cfg = summary["config"]
-    print(f"{name + ': ' if name else ''}report: {out}/ in {summary['wall_time_s']} s  (sources: {cfg['source_learner']}, "
+    print(f"{name + ': ' if name else ''}{out}/  (sources: {cfg['source_learner']}, "
           f"features: {summary['representation']}, {summary['n_features']}; source tasks found: "
           f"{', '.join(summary['source_tasks']) or 'none'})")
     for target, row in summary["results"].items():
