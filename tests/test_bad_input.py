@@ -243,3 +243,12 @@ def test_bad_urdf_is_one_line_naming_the_file(case, tmp_path):
     msg = str(e.value)
     assert msg.startswith(str(p)) and "\n" not in msg
     assert p.read_text() == text
+
+
+@pytest.mark.parametrize("argv", [["paper2d", "som-map", "--features", "tabular"], ["bench", "qlambda", "--features", "50"]])
+def test_a_flag_name_two_commands_share_keeps_each_commands_meaning(argv):
+    """som-map's --features is a choice of feature kind, bench qlambda's a count: the range check takes only the count."""
+    from evobot_sim.cli import build_parser
+    from evobot_sim.commands.argcheck import check_args
+
+    check_args(build_parser().parse_args(argv))  # no InputError

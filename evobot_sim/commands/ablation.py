@@ -7,7 +7,11 @@ runs, beside each cell's source-policy check (do the stored source policies beat
 weights?) and each arena's share of "close" poses.  Defaults: bins / tiles / tabular ×
 evobot / evobot_open, T1, 10 runs, budgets 300 s and 600 s, 1 h of exploration per cell,
 "fast" physics — sized for about 15 minutes on 2 cores.  ``--full``: T1–T3 and budgets
-300 s and 1800 s (hours).  Jobs are cached in ``--out``: a killed run resumes.
+300 s and 1800 s (hours).  ``--strategies`` takes every arm of the robot study, the controls
+of issue 15 too: ``fixed_source`` (one arm per source, ``fixed_source:S1`` ...), ``unrelated_kb``
+and the TD-selected advice ``som_advice_td``; ``--source-learner fqi`` with
+``--representations tiles_gate`` is the configuration whose sources work.  Jobs are cached
+in ``--out``: a killed run resumes.
 """
 
 from __future__ import annotations

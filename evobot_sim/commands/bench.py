@@ -38,7 +38,7 @@ from evobot_sim.errors import InputError
 TARGET = 0.3
 
 
-BENCH_MODULES = ["evobot_sim.commands.bench_qlambda", "evobot_sim.commands.bench_kb"]
+BENCH_MODULES = ["evobot_sim.commands.bench_qlambda", "evobot_sim.commands.bench_kb", "evobot_sim.commands.bench_kernel"]
 
 
 def register(subparsers) -> None:

@@ -26,6 +26,7 @@ import sys
 from dataclasses import replace
 
 from evobot_sim.errors import InputError
+from evobot_sim.ray_backend import add_address_argument
 
 #: small (default) and paper-scale overrides of Paper2DConfig, per learning figure
 SMALL = {
@@ -68,19 +69,24 @@ def register(sub) -> None:
         f.add_argument("--seed", type=int, default=0)
         f.add_argument("--workers", type=int, default=2, help="processes (default 2); results do not depend on it")
         f.add_argument("--backend", choices=("process", "ray"), default="process")
+        add_address_argument(f)
         f.add_argument("--json", action="store_true", help="print the JSON summary on stdout")
         f.add_argument("--no-progress", action="store_true")
         if name in STUDY_FIGURES:
             f.add_argument("--episodes", type=int, default=None, help="episodes per task (overrides the scale)")
             f.add_argument("--runs", type=int, default=None, help="independent runs (overrides the scale)")
             f.add_argument("--max-steps", type=int, default=None, help="step cap per episode (paper: 10000)")
+            f.add_argument("--engine", choices=("numpy", "numba"), default=None,
+                           help="learning loop: the numpy reference or the compiled one (default: numba with --full, "
+                                "else numpy)")
         if name in ORDER_FIGURES:
             f.add_argument("--order", choices=("paper", "discovery"), default="paper",
                            help="learning order: the layout's task1..task5 (default) or discovery order")
         if name in EPSILON_FIGURES:
             f.add_argument("--epsilon", type=float, default=0.3)
         if name == "som-map":
-            f.add_argument("--features", choices=("onehot", "tabular"), default="onehot")
+            f.add_argument("--features", choices=("onehot", "tabular"), default="onehot",
+                           dest="feature_kind")  # not "features": argcheck's integer rule (bench qlambda) owns that
             f.add_argument("--bins", type=int, default=None, help="bins per dimension (default 100; tabular: 30)")
         if name == "ppr":
             f.add_argument("--source-episodes", type=int, default=None, help="episodes per source task (default 30; --full 1000)")
@@ -109,6 +115,7 @@ def _study(args):
         if v < 1:
             raise InputError(f"--{k.replace('_', '-')} must be >= 1, got {v}")
     kw = {**scale, **over}
+    kw["engine"] = getattr(args, "engine", None) or ("numba" if args.full else "numpy")
     kw["runs_per_job"] = kw["runs"]  # one batch per strategy x ε: the widest numpy batch
     if getattr(args, "order", None):
         kw["order"] = args.order
@@ -119,14 +126,21 @@ def _study(args):
     if args.figure in ("returns", "sweep"):
         kw["strategies"] = FIGURE_STRATEGIES
     if args.figure == "som-map":
-        kw["features"] = args.features
-        kw["bins"] = args.bins or (30 if args.features == "tabular" else 100)
+        kw["features"] = args.feature_kind
+        kw["bins"] = args.bins or (30 if args.feature_kind == "tabular" else 100)
         if kw["bins"] < 1:
             raise InputError(f"--bins must be >= 1, got {kw['bins']}")
     return replace(Paper2DConfig(), seed=args.seed, **kw)
 
 
 def run(args) -> int:
+    from evobot_sim.runner import ray_session
+
+    with ray_session(args.backend, args.ray_address, args.workers):  # one Ray connection for all the figure's sweeps
+        return _run(args)
+
+
+def _run(args) -> int:
     if args.workers < 1:
         raise InputError(f"--workers must be >= 1, got {args.workers}")
     out = args.out or ("results/paper2d_full" if args.full else "results/paper2d")

@@ -44,6 +44,7 @@ All hyperparameters are in :class:`Paper2DConfig`, printed into the JSON summary
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -76,6 +77,8 @@ BATCHED = ("epsilon_greedy", "greedy", "epsilon_greedy_zero")
 ZERO_INIT = ("epsilon_greedy_zero", "som_advice_zero")
 #: strategies ε does not enter: one job (run at ε = 0) serves every ε
 EPS_FREE = ("greedy",)
+#: learning loops: the numpy reference and the compiled one (evobot_sim.paper2d.fast_learn)
+ENGINES = ("numpy", "numba")
 #: per-episode arrays of every job result, shape (K tasks, runs, episodes)
 LOGGED = ("evaluation", "returns", "steps", "advice", "advice_differs", "random", "reached", "winner_cos")
 
@@ -100,6 +103,7 @@ class Paper2DConfig:
     eval_starts: int = 100
     eval_horizon: int = 100
     winner: str = "episode"  # authors' Q_learn_clustering.m; "step" = Algorithm 2 as printed
+    engine: str = "numpy"  # the learning loop: "numpy" (the reference) or "numba" (compiled, issue 16)
     runs_per_job: int = 10
     trace_task: str = ""  # record agent 0's SOM winner/cosine at every advised step of this task (figure 3)
     control_target: str = "task5"  # som_advice_unrelated learns this task last; its KB is kept for the report
@@ -117,6 +121,8 @@ class Paper2DConfig:
             raise ValueError(f"strategies must be among {STRATEGIES}, got {self.strategies}")
         if any(not 0.0 <= e <= 1.0 for e in self.eps_list):
             raise ValueError(f"epsilon values must lie in [0, 1], got {self.eps_list}")
+        if self.engine not in ENGINES:
+            raise ValueError(f"engine must be one of {ENGINES}, got {self.engine!r}")
         if self.runs < 1 or self.episodes < 1 or self.runs_per_job < 1:
             raise ValueError("runs, episodes and runs_per_job must be >= 1")
 
@@ -216,8 +222,13 @@ class DeferredEvaluation:
     def flush(self) -> np.ndarray:
         if self._W:
             W, who, ep = np.concatenate(self._W), np.concatenate(self._who), np.concatenate(self._ep)
-            self.values[who, ep] = self.world.evaluate_greedy(W, self.spec, self.targets[who], self.rng,
-                                                              self.c.eval_starts, self.c.eval_horizon)
+            evaluate = self.world.evaluate_greedy
+            if self.c.engine == "numba" and not len(self.world.box_lo):  # the same numbers, compiled
+                from evobot_sim.paper2d.world_kernel import evaluate_greedy_compiled
+
+                evaluate = functools.partial(evaluate_greedy_compiled, self.world)
+            self.values[who, ep] = evaluate(W, self.spec, self.targets[who], self.rng, self.c.eval_starts,
+                                            self.c.eval_horizon)
             self._W, self._who, self._ep = [], [], []
         return self.values
 
@@ -233,8 +244,14 @@ def learn_batch(c: Paper2DConfig, world, spec, targets: np.ndarray, strategy, rn
     env = GoalNav(world, spec, targets, B, per_agent=True)
     rec = EndMask(strategy)
     evaluate = DeferredEvaluation(c, world, spec, targets, eval_rng, rec)
-    log = learn(env, learner, 0, rec, c.episodes, rng, max_steps=c.max_steps, evaluate=evaluate, trace_agent0=trace,
-                progress=report_progress)
+    loop = learn
+    if c.engine == "numba":  # the compiled loop where it has a kernel; the reference elsewhere (PPR)
+        from evobot_sim.paper2d import fast_learn
+
+        if fast_learn.compilable_strategy(strategy) is not None:
+            loop = fast_learn.learn_compiled
+    log = loop(env, learner, 0, rec, c.episodes, rng, max_steps=c.max_steps, evaluate=evaluate, trace_agent0=trace,
+               progress=report_progress)
     learner.check_finite()
     log.evaluation = evaluate.flush()
     log.initial_abs_max = initial_abs_max

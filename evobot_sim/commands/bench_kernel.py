@@ -1,0 +1,100 @@
+"""``evobot-sim bench kernel``: the 2D study's learning loop, compiled (numba) vs the numpy reference.
+
+Both loops learn the same job side by side in the same process, interleaved: ``--agents``
+agents (default 5: the paper's 5 tasks as the batched ε-greedy job of one run; each agent
+9 actions × 204 features) learn their own task of the paper's 2D world for
+``--episodes`` episodes of at most ``--max-steps`` steps, from the same seed, without
+the per-episode evaluation (timed separately by the study).  The loops are
+:func:`agents.episodes.learn` (the reference) and
+:func:`evobot_sim.paper2d.fast_learn.learn_compiled`.  One untimed warm-up call compiles
+the kernels (or loads them from numba's disk cache).  Printed: µs per agent-step of
+each, the ratio (the result on a shared machine), and whether the two episode logs are
+identical.  The issue's goal is a ratio ≥ 30.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+
+from evobot_sim.errors import InputError
+
+GOAL = 30.0
+
+
+def register_bench(sub) -> None:
+    p = sub.add_parser("kernel", help="compiled 2D learning loop vs the numpy reference (time ratio)",
+                       description=__doc__)
+    p.add_argument("--agents", type=int, default=5, help="agents learning at once (default 5)")
+    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--max-steps", type=int, default=1000)
+    p.add_argument("--epsilon", type=float, default=0.3)
+    p.add_argument("--strategy", choices=("epsilon_greedy", "som_advice"), default="epsilon_greedy")
+    p.add_argument("--repeat", type=int, default=2, help="best of this many interleaved rounds")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=run)
+
+
+def _job(args, engine: str):
+    from agents.episodes import learn
+    from agents.exploration import EpsilonGreedy, SOMAdvice
+    from agents.qlearning import ParallelQLambda
+    from evobot_sim.paper2d.fast_learn import learn_compiled
+    from evobot_sim.paper2d.nav import EndMask, GoalNav
+    from evobot_sim.paper2d.study import Paper2DConfig, _RandomMap
+    from evobot_sim.paper2d.world import KinematicWorld2D
+
+    c = Paper2DConfig()
+    world = KinematicWorld2D(c.layout)
+    spec = c.spec(world)
+    names = world.layout.task_names
+    P = np.array([world.layout.task_pattern(names[b % len(names)]) for b in range(args.agents)], np.float64)
+    rng = np.random.default_rng([args.seed, 16])
+    learner = ParallelQLambda(args.agents, 1, world.n_actions, spec.n_features, c.qlambda, rng)
+    env = GoalNav(world, spec, P, args.agents, per_agent=True)
+    if args.strategy == "som_advice":
+        maps = [_RandomMap(4, world.n_actions * spec.n_features, np.random.default_rng([args.seed, 5, b]))
+                for b in range(args.agents)]
+        strat = EndMask(SOMAdvice(maps, args.epsilon, winner="episode"))
+    else:
+        strat = EndMask(EpsilonGreedy(args.epsilon))
+    loop = learn if engine == "numpy" else learn_compiled
+    t = time.perf_counter()
+    log = loop(env, learner, 0, strat, args.episodes, rng, max_steps=args.max_steps)
+    return time.perf_counter() - t, log
+
+
+def run(args) -> int:
+    for name in ("agents", "episodes", "max_steps", "repeat"):
+        if getattr(args, name) < 1:
+            raise InputError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    if not 0.0 <= args.epsilon <= 1.0:
+        raise InputError(f"--epsilon must lie in [0, 1], got {args.epsilon}")
+    warm = type(args)(**{**vars(args), "episodes": 1, "max_steps": 5})
+    _job(warm, "numba")  # compile or load the cached kernels: not timed
+    best = {"numpy": np.inf, "numba": np.inf}
+    logs = {}
+    for _ in range(args.repeat):
+        for engine in ("numpy", "numba"):
+            dt, logs[engine] = _job(args, engine)
+            best[engine] = min(best[engine], dt)
+    a, b = logs["numpy"], logs["numba"]
+    agent_steps = int(a.steps.sum())
+    same = all(np.array_equal(getattr(a, k), getattr(b, k)) for k in ("steps", "returns", "advice", "random", "reached"))
+    us = {e: best[e] / agent_steps * 1e6 for e in best}
+    ratio = best["numpy"] / best["numba"]
+    out = {"agents": args.agents, "strategy": args.strategy, "epsilon": args.epsilon, "agent_steps": agent_steps,
+           "us_per_agent_step": {e: round(v, 3) for e, v in us.items()}, "ratio": round(ratio, 1), "goal": GOAL,
+           "logs_identical": bool(same)}
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        print(f"2D learning loop, {args.agents} agents x 9 actions x 204 features, {args.strategy} eps={args.epsilon}, "
+              f"{agent_steps} agent-steps")
+        print(f"  numpy reference  {us['numpy']:9.3f} us/agent-step")
+        print(f"  numba kernel     {us['numba']:9.3f} us/agent-step")
+        print(f"  ratio            {ratio:9.1f} x  (goal >= {GOAL:g})   episode logs identical: {same}")
+    return 0

@@ -1,0 +1,256 @@
+"""The 2D study's learning loop, compiled: :func:`agents.episodes.learn` for :class:`GoalNav` with numba.
+
+:func:`learn_compiled` has the signature and the results of :func:`agents.episodes.learn`
+for the study's case (B agents, one target task each, ε-greedy / greedy / SOM advice with
+the per-episode winner, replacing or accumulating traces, ``apply="all"``).  It composes
+the physics-free kernels of :mod:`agents.qlambda_numba` (Q values, greedy ties, the Q(λ)
+update) with the world's step of :mod:`evobot_sim.paper2d.world_kernel`:
+
+* **Inside the kernel** (:func:`_run_until_episode_end`): every step of every agent —
+  select, move, features, update, the episode statistics — until some agent's episode
+  ends (goal or step cap).
+* **Back in Python**, at every episode end: exactly the reference's bookkeeping, with the
+  reference's own objects — the log entries, ``strategy.end_episode``, the deferred greedy
+  evaluation, :meth:`GoalNav.reset` (random starts), the trace reset and
+  ``strategy.start_episode`` (the SOM winner of Algorithm 2, the zero-weight tie draw).
+
+Both sides draw from the one generator ``rng`` (numba reads and advances numpy's bit
+generator state), in the reference's order, so a seed fixes the same stream on both paths.
+The results are the reference's up to the Q sums' last bit (:mod:`agents.qlambda_numba`),
+which ``tests/test_paper2d_kernel.py`` measures on small seeded jobs of every strategy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from agents.episodes import EpisodeLog
+from agents.exploration import ADVICE, GREEDY, RANDOM, EpsilonGreedy, SOMAdvice
+from agents.qlambda_numba import TRACE_FLOOR, SparseTraces, greedy_batch, q_active, qlambda_step
+from agents.qlearning import DivergenceError
+
+from evobot_sim.paper2d.nav import EndMask
+from evobot_sim.paper2d.world_kernel import WorldArrays, active_features, world_step
+
+__all__ = ["learn_compiled", "compilable_strategy"]
+
+_EPS_GREEDY, _ADVICE = 0, 1
+# the kernel writes the reference's action sources as plain integers
+assert (GREEDY, RANDOM, ADVICE) == (0, 1, 2)
+
+
+def compilable_strategy(strategy) -> int | None:
+    """The kernel's code for ``strategy`` (unwrapping :class:`EndMask`), or None if it has no kernel."""
+    s = strategy.inner if isinstance(strategy, EndMask) else strategy
+    if type(s) is EpsilonGreedy:
+        return _EPS_GREEDY
+    if isinstance(s, SOMAdvice) and type(s).select is SOMAdvice.select and s.winner_mode == "episode":
+        return _ADVICE  # SOMAdvice and ZeroTieSOMAdvice (whose extra draws happen in start_episode)
+    return None
+
+
+@njit(cache=True)
+def _run_until_episode_end(W, pos, bits, moves, free_lo, free_hi, centers, radii, req, n_req, rewards,
+                           low, scale, top, offset, onehot, n_env, max_active,
+                           mode, eps, node_w, win_cos, active,
+                           alpha, gamma, gl, cut_traces, step_cap, accumulating, trace_floor, max_abs,
+                           slot, idx, val, n_tr,
+                           ret, disc, disc_k, n_steps, n_adv, n_diff, n_rand, cos_sum,
+                           max_steps, rng, goal, ended, total, trace_steps):
+    """Steps of all B agents until one ends its episode.  Returns the number of agent 0's advised
+    steps written to ``trace_steps`` (their ``total`` step counts), or −1 on divergence."""
+    B, A = W.shape[0], W.shape[1]
+    act_s = np.zeros((B, max_active), np.int64)
+    act_n = np.zeros((B, max_active), np.int64)
+    na_s = np.zeros(B, np.int64)
+    na_n = np.zeros(B, np.int64)
+    q = np.zeros((B, A))
+    qn = np.zeros((B, A))
+    q_adv = np.zeros((B, A))
+    a_greedy = np.zeros(B, np.int64)
+    a_adv = np.zeros(B, np.int64)
+    action = np.zeros(B, np.int64)
+    src = np.zeros(B, np.int64)
+    rew = np.zeros(B)
+    reach = np.zeros(B, np.bool_)
+    for b in range(B):
+        na_s[b] = active_features(pos, bits, b, low, scale, top, offset, onehot, n_env, act_s[b])
+    n_trace = 0
+    while True:
+        for b in range(B):
+            q_active(W, b, act_s[b], na_s[b], q[b])
+        greedy_batch(q, rng, a_greedy)
+        if mode == 0:  # ε-greedy (ε = 0: the greedy control still draws, as the reference does)
+            u = np.empty(B)
+            for b in range(B):
+                u[b] = rng.random()
+            ri = rng.integers(0, A, size=B)
+            for b in range(B):
+                if u[b] < eps[b]:
+                    action[b] = ri[b]
+                    src[b] = 1
+                else:
+                    action[b] = a_greedy[b]
+                    src[b] = 0
+        else:  # SOM advice (Algorithm 2) with the episode's winner node
+            any_adv = False
+            u = np.empty(B)
+            for b in range(B):
+                u[b] = rng.random()
+                if u[b] < eps[b]:
+                    any_adv = True
+            if any_adv:
+                for b in range(B):
+                    q_active(node_w, b, act_s[b], na_s[b], q_adv[b])
+                greedy_batch(q_adv, rng, a_adv)
+            for b in range(B):
+                if u[b] < eps[b]:
+                    action[b] = a_adv[b]
+                    src[b] = 2
+                else:
+                    action[b] = a_greedy[b]
+                    src[b] = 0
+        for b in range(B):
+            r, hit, _ = world_step(pos, bits, b, action[b], moves, free_lo, free_hi, centers, radii, req, n_req,
+                                   rewards)
+            rew[b] = r
+            reach[b] = hit
+            na_n[b] = active_features(pos, bits, b, low, scale, top, offset, onehot, n_env, act_n[b])
+            q_active(W, b, act_n[b], na_n[b], qn[b])
+        worst = 0.0  # the reference's divergence check: max |Q(s, .)|, |Q(s', .)| of the whole batch
+        for b in range(B):
+            for j in range(A):
+                v = max(abs(q[b, j]), abs(qn[b, j]))
+                if not v <= worst:
+                    worst = v
+        if not worst <= max_abs:
+            return -1
+        for b in range(B):
+            if active[b]:
+                qlambda_step(W, b, action[b], act_s[b], na_s[b], q[b], qn[b], rew[b], reach[b], alpha, gamma, gl,
+                             cut_traces, step_cap, accumulating, trace_floor, slot, idx, val, n_tr)
+        total[0] += 1
+        any_end = False
+        for b in range(B):
+            r = rew[b] if active[b] else 0.0
+            ret[b] += r
+            disc[b] += disc_k[b] * r
+            disc_k[b] *= gamma
+            if active[b]:
+                n_steps[b] += 1
+                if src[b] == 2:
+                    n_adv[b] += 1
+                    first = 0
+                    for j in range(1, A):
+                        if q[b, j] > q[b, first]:
+                            first = j
+                    if action[b] != first:
+                        n_diff[b] += 1
+                    cos_sum[b] += win_cos[b]
+                    if b == 0 and trace_steps.shape[0] > 0:
+                        trace_steps[n_trace] = total[0]
+                        n_trace += 1
+                elif src[b] == 1:
+                    n_rand[b] += 1
+            goal[b] = reach[b] and active[b]
+            ended[b] = goal[b] or (active[b] and n_steps[b] >= max_steps)
+            if ended[b]:
+                any_end = True
+        for b in range(B):
+            na_s[b] = na_n[b]
+            for i in range(na_n[b]):
+                act_s[b, i] = act_n[b, i]
+        if any_end:
+            return n_trace
+
+
+def learn_compiled(env, learner, target: int, strategy, n_episodes: int, rng: np.random.Generator,
+                   max_steps: int = 10_000, evaluate=None, trace_agent0: bool = False, progress=None,
+                   trace_floor: float = TRACE_FLOOR) -> EpisodeLog:
+    """:func:`agents.episodes.learn` on the compiled path (same arguments, same log; see the module docstring).
+
+    Raises ``ValueError`` for what has no kernel (:func:`compilable_strategy`,
+    :func:`~evobot_sim.paper2d.world_kernel.check_compilable`, one task, ``apply="all"``) and
+    :class:`~agents.qlearning.DivergenceError` where the reference would.
+    """
+    mode = compilable_strategy(strategy)
+    if mode is None:
+        raise ValueError(f"no compiled kernel for strategy {strategy.name!r}")
+    cfg = learner.config
+    if learner.T != 1 or target != 0 or cfg.apply != "all":
+        raise ValueError("the compiled loop learns one target task per agent with apply='all'")
+    inner = strategy.inner if isinstance(strategy, EndMask) else strategy
+    wa = WorldArrays(env)
+    B, gamma = env.n_agents, cfg.gamma
+    A, F = learner.A, learner.F
+    W = learner.W.reshape(B, A, F)  # a view: the kernel updates the learner's weights in place
+    if not np.shares_memory(W, learner.W):
+        raise RuntimeError("learner weights are not contiguous")
+    tr = SparseTraces(B, A * F)
+    eps = np.broadcast_to(np.asarray(inner.epsilon, np.float64), (B,)).copy()
+    shape = (B, n_episodes)
+    log = EpisodeLog(*(np.zeros(shape) for _ in range(2)), np.zeros(shape, np.int64), np.zeros(shape, bool),
+                     *(np.zeros(shape, np.int64) for _ in range(4)), np.full(shape, np.nan), np.full(shape, np.nan))
+    if trace_agent0:
+        log.trace = {"step": [], "winner": [], "cosine": []}
+    trace_buf = np.zeros(max_steps + 1 if trace_agent0 else 0, np.int64)
+    done_eps = np.zeros(B, np.int64)
+    ret, disc, disc_k, n_steps = np.zeros(B), np.zeros(B), np.ones(B), np.zeros(B, np.int64)
+    n_adv, n_diff, n_rand, n_reuse = (np.zeros(B, np.int64) for _ in range(4))
+    cos_sum = np.zeros(B)
+    goal, ended, total = np.zeros(B, bool), np.zeros(B, bool), np.zeros(1, np.int64)
+
+    def advice_arrays():
+        if mode != _ADVICE:
+            return np.zeros((B, A, F)), np.zeros(B)
+        return inner._node_weights(inner._win).reshape(B, A, F).astype(np.float64), np.asarray(inner._cos, np.float64)
+
+    env.reset(rng, np.ones(B, bool))
+    tr.clear()
+    strategy.start_episode(learner.weights(target), rng, None)
+    node_w, win_cos = advice_arrays()
+    while True:
+        active = done_eps < n_episodes
+        if not active.any():
+            break
+        n_trace = _run_until_episode_end(
+            W, env.pos, env.bits, wa.moves, wa.free_lo, wa.free_hi, wa.centers, wa.radii, wa.req, wa.n_req, wa.rewards,
+            wa.low, wa.scale, wa.top, wa.offset, wa.onehot, wa.n_env, wa.max_active,
+            mode, eps, node_w, win_cos, active,
+            cfg.alpha, gamma, cfg.gamma * cfg.lam, cfg.cut_traces, cfg.step_cap, cfg.trace == "accumulating",
+            float(trace_floor), cfg.max_abs_value, tr.slot, tr.idx, tr.val, tr.n,
+            ret, disc, disc_k, n_steps, n_adv, n_diff, n_rand, cos_sum, max_steps, rng, goal, ended, total, trace_buf)
+        if n_trace < 0:
+            raise DivergenceError(f"Q(λ) diverged: max |Q| > {cfg.max_abs_value:g} (compiled loop, α={cfg.alpha}, "
+                                  f"trace={cfg.trace}, cut_traces={cfg.cut_traces})")
+        if trace_agent0 and n_trace:
+            log.trace["step"].extend(trace_buf[:n_trace].tolist())
+            log.trace["winner"].extend([int(inner._win[0])] * n_trace)
+            log.trace["cosine"].extend([float(inner._cos[0])] * n_trace)
+        # the reference's episode-end bookkeeping (agents.episodes.learn), line for line
+        idx = np.flatnonzero(ended)
+        k = done_eps[idx]
+        for arr, v in ((log.returns, ret), (log.discounted, disc), (log.steps, n_steps), (log.reached, goal),
+                       (log.advice, n_adv), (log.advice_differs, n_diff), (log.random, n_rand), (log.reuse, n_reuse)):
+            arr[idx, k] = v[idx]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            log.winner_cos[idx, k] = np.where(n_adv[idx] > 0, cos_sum[idx] / n_adv[idx], np.nan)
+        mask = ended.copy()
+        strategy.end_episode(disc.copy(), mask)
+        if evaluate is not None:
+            log.evaluation[idx, k] = evaluate(learner.weights(target)[idx])
+        done_eps[idx] += 1
+        for arr in (ret, disc, cos_sum):
+            arr[idx] = 0.0
+        disc_k[idx] = 1.0
+        for arr in (n_steps, n_adv, n_diff, n_rand, n_reuse):
+            arr[idx] = 0
+        env.reset(rng, mask)
+        tr.clear(mask)
+        strategy.start_episode(learner.weights(target), rng, mask)
+        node_w, win_cos = advice_arrays()
+        if progress is not None:
+            progress(len(idx))
+    return log
+

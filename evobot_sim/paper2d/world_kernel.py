@@ -1,0 +1,263 @@
+"""Compiled (numba) step of the 2D world, one agent at a time: :class:`~evobot_sim.paper2d.nav.GoalNav` in a loop.
+
+The reference is :meth:`GoalNav.step` / :meth:`GoalNav.features` (batched numpy); these
+kernels do the same floating-point operations per agent, so positions, stimulus bits,
+rewards and feature indices are bit-identical (``tests/test_paper2d_kernel.py``):
+
+* move: ``cand = pos + moves[a]``; a bump (the candidate leaves the free rectangle
+  ``[free_lo, free_hi]``, closed) leaves the agent where it was (Section 4.1, the world's
+  docstring).  Layouts with interior obstacle boxes are not compiled (the reference
+  handles them; :func:`check_compilable` says so).
+* stimulus bit s: ``dx² + dy² <= r_s²`` (:func:`arena.geometry.in_circles`, same order).
+* goal of a per-agent pattern ("contains"): ``Σ_s bits_s·req_s >= n_req``.
+* reward: goal +100, else bump −100, else −10.
+* features: the active indices of ``FeatureSpec`` "onehot" (present stimulus bits, then
+  one bin per dimension plus its offset) or "tabular" (one cell), ascending.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ["WorldArrays", "active_features", "check_compilable", "evaluate_greedy_compiled", "world_step"]
+
+
+class WorldArrays:
+    """The arrays the kernels need, read from a :class:`GoalNav` (per-agent patterns)."""
+
+    def __init__(self, env):
+        check_compilable(env)
+        w = env.world
+        self.moves = np.ascontiguousarray(w.moves, dtype=np.float64)
+        self.free_lo = np.asarray(w.free_lo, np.float64)
+        self.free_hi = np.asarray(w.free_hi, np.float64)
+        self.centers = np.ascontiguousarray(w.stimulus_centers, dtype=np.float64).reshape(-1, 2)
+        self.radii = np.asarray(w.stimulus_radii, np.float64).reshape(-1)
+        self.req = np.ascontiguousarray(env.req, dtype=np.float64)
+        self.n_req = np.asarray(env.n_req, np.float64)
+        self.rewards = np.array([w.goal_reward, w.bump_reward, w.step_reward])
+        self.low = np.asarray(env._low, np.float64)
+        self.scale = np.asarray(env._scale, np.float64)
+        self.top = np.asarray(env._top, np.int64)
+        self.offset = np.asarray(env._offset, np.int64)
+        self.onehot = env.spec.kind == "onehot"
+        self.n_env = int(env.spec.n_env) if self.onehot else 0
+        self.max_active = self.n_env + len(self.low) if self.onehot else 1
+
+
+def check_compilable(env) -> None:
+    """Raise ``ValueError`` (naming the reason) if the compiled step cannot reproduce ``env``."""
+    if len(env.world.box_lo):
+        raise ValueError("the compiled 2D step has no obstacle boxes: use engine 'numpy' for this layout")
+    if env.goal_points is not None or not env.per_agent:
+        raise ValueError("the compiled 2D step needs per-agent stimulus-pattern goals")
+    if env.spec.kind not in ("onehot", "tabular"):
+        raise ValueError(f"the compiled 2D step has no {env.spec.kind!r} features")
+
+
+@njit(cache=True)
+def world_step(pos, bits, b, a, moves, free_lo, free_hi, centers, radii, req, n_req, rewards):
+    """Move agent ``b`` by action ``a`` (in place: ``pos[b]``, ``bits[b]``); returns (reward, reached, bumped)."""
+    cx = pos[b, 0] + moves[a, 0]
+    cy = pos[b, 1] + moves[a, 1]
+    bumped = not ((cx >= free_lo[0]) and (cx <= free_hi[0]) and (cy >= free_lo[1]) and (cy <= free_hi[1]))
+    if not bumped:
+        pos[b, 0] = cx
+        pos[b, 1] = cy
+    present = 0.0
+    for s in range(centers.shape[0]):
+        dx = pos[b, 0] - centers[s, 0]
+        dy = pos[b, 1] - centers[s, 1]
+        d2 = dx * dx
+        d2 += dy * dy
+        bit = 1.0 if d2 <= radii[s] * radii[s] else 0.0
+        bits[b, s] = bit
+        present += bit * req[b, s]
+    reached = present >= n_req[b]
+    if reached:
+        r = rewards[0]
+    elif bumped:
+        r = rewards[1]
+    else:
+        r = rewards[2]
+    return r, reached, bumped
+
+
+@njit(cache=True)
+def active_features(pos, bits, b, low, scale, top, offset, onehot, n_env, act):
+    """Active feature indices of agent ``b`` into ``act`` (ascending); returns their number."""
+    n = 0
+    if onehot:
+        for s in range(n_env):
+            if bits[b, s] != 0.0:
+                act[n] = s
+                n += 1
+        for d in range(low.shape[0]):
+            k = int(math.floor((pos[b, d] - low[d]) * scale[d]))
+            k = min(max(k, 0), top[d])
+            act[n] = k + offset[d]
+            n += 1
+        return n
+    cell = 0
+    for d in range(low.shape[0]):
+        k = int(math.floor((pos[b, d] - low[d]) * scale[d]))
+        k = min(max(k, 0), top[d])
+        cell += k * offset[d]
+    act[0] = cell
+    return 1
+
+
+# ---------------------------------------------------------------------- evaluation
+def evaluate_greedy_compiled(world, W, spec, patterns, rng, n_starts: int = 100, horizon: int = 100) -> np.ndarray:
+    """:meth:`KinematicWorld2D.evaluate_greedy` (``match="contains"``, ``mode="paper"``), compiled.
+
+    The same protocol and the same numbers: the Q rows and the tabulated stimulus rows come
+    from the reference's own :class:`~evobot_sim.paper2d.world._SparseLinearQ`, the start
+    points and the tie draws from ``rng`` in the reference's order, and the mean over the
+    starts is numpy's (its pairwise sum).  Layouts with obstacle boxes: use the reference.
+    """
+    from evobot_sim.paper2d.world import _SparseLinearQ
+
+    if len(world.box_lo):
+        raise ValueError("the compiled evaluation has no obstacle boxes: use engine 'numpy' for this layout")
+    W = np.asarray(W, dtype=np.float64)
+    if W.ndim == 2:
+        W = W[None]
+    R = W.shape[0]
+    q_of = _SparseLinearQ(W, spec, world.n_actions, world.n_stimuli)
+    req = np.ascontiguousarray(np.repeat(world._resolve_patterns(patterns, R), n_starts, axis=0), dtype=np.float64)
+    onehot = spec.kind == "onehot"
+    dims = spec.dims
+    low = np.array([d.low for d in dims], np.float64)
+    scale = np.array([d.bins / (d.high - d.low) for d in dims], np.float64)
+    top = np.array([d.bins - 1 for d in dims], np.int64)
+    offset = np.array(spec._offsets if onehot else [dims[1].bins, 1], np.int64)
+    n_env = q_of.n_env
+    env_rows = q_of.env_rows if n_env else np.zeros((1, world.n_actions))
+    ret = _evaluate(q_of.rows, env_rows, q_of.F, n_env, onehot, low, scale, top, offset, req,
+                    np.ascontiguousarray(world.moves), np.asarray(world.free_lo, np.float64),
+                    np.asarray(world.free_hi, np.float64), np.ascontiguousarray(world.stimulus_centers, dtype=np.float64),
+                    np.asarray(world.stimulus_radii, np.float64),
+                    np.array([world.goal_reward, world.bump_reward, world.step_reward]), R, n_starts, horizon, rng)
+    return ret.reshape(R, n_starts).mean(axis=1)
+
+
+@njit(cache=True)
+def _evaluate(rows, env_rows, F, n_env, onehot, low, scale, top, offset, req, moves, free_lo, free_hi, centers, radii,
+              rewards, R, n_starts, horizon, rng):
+    """The rollouts of :func:`evaluate_greedy_compiled`: returns each rollout's return (R·n_starts,)."""
+    N = R * n_starts
+    A = rows.shape[1]
+    S = centers.shape[0]
+    pos = np.empty((N, 2))
+    for i in range(N):  # rng.uniform(free_lo, free_hi, size=(N, 2)): low + (high - low)·u, row-major
+        for d in range(2):
+            pos[i, d] = free_lo[d] + (free_hi[d] - free_lo[d]) * rng.random()
+    bits = np.zeros((N, S))
+    n_req = np.empty(N)
+    for i in range(N):
+        c = 0.0
+        for s in range(S):
+            c += req[i, s]
+        n_req[i] = c - 0.5
+        for s in range(S):
+            dx = pos[i, 0] - centers[s, 0]
+            dy = pos[i, 1] - centers[s, 1]
+            d2 = dx * dx
+            d2 += dy * dy
+            bits[i, s] = 1.0 if d2 <= radii[s] * radii[s] else 0.0
+    live = np.arange(N)  # rollouts still running, in the reference's order
+    n_live = N
+    ret = np.zeros(N)
+    q = np.zeros((N, A))
+    acts = np.zeros(N, np.int64)
+    act = np.zeros(8, np.int64)
+    for _ in range(horizon):
+        for j in range(n_live):
+            i = live[j]
+            owner = i // n_starts
+            if onehot:
+                na = 0
+                for d in range(low.shape[0]):
+                    k = int(math.floor((pos[i, d] - low[d]) * scale[d]))
+                    act[na] = min(max(k, 0), top[d]) + offset[d]
+                    na += 1
+            else:
+                cell = 0
+                for d in range(low.shape[0]):
+                    k = int(math.floor((pos[i, d] - low[d]) * scale[d]))
+                    cell += min(max(k, 0), top[d]) * offset[d]
+                act[0] = cell
+                na = 1
+            for a in range(A):
+                v = rows[owner * F + act[0], a]
+                for m in range(1, na):
+                    v += rows[owner * F + act[m], a]
+                q[j, a] = v
+            if n_env:
+                code = 0
+                for s in range(n_env):
+                    if bits[i, s] != 0.0:
+                        code += 1 << s
+                for a in range(A):
+                    q[j, a] += env_rows[owner * (1 << n_env) + code, a]
+        _greedy_rows(q, n_live, rng, acts)
+        n_keep = 0
+        for j in range(n_live):
+            i = live[j]
+            cx = pos[i, 0] + moves[acts[j], 0]
+            cy = pos[i, 1] + moves[acts[j], 1]
+            bumped = not ((cx >= free_lo[0]) and (cx <= free_hi[0]) and (cy >= free_lo[1]) and (cy <= free_hi[1]))
+            if not bumped:
+                pos[i, 0] = cx
+                pos[i, 1] = cy
+            present = 0.0
+            for s in range(S):
+                dx = pos[i, 0] - centers[s, 0]
+                dy = pos[i, 1] - centers[s, 1]
+                d2 = dx * dx
+                d2 += dy * dy
+                bits[i, s] = 1.0 if d2 <= radii[s] * radii[s] else 0.0
+                present += bits[i, s] * req[i, s]
+            if present >= n_req[i]:
+                ret[i] += rewards[0]
+            else:
+                ret[i] += rewards[1] if bumped else rewards[2]
+                live[n_keep] = i
+                n_keep += 1
+        if n_keep == 0:
+            break
+        n_live = n_keep
+    return ret
+
+
+@njit(cache=True)
+def _greedy_rows(q, n, rng, out):
+    """:func:`agents.exploration.greedy_actions` on the first ``n`` rows of ``q`` (one tie block for all)."""
+    A = q.shape[1]
+    any_tie = False
+    for b in range(n):
+        best = 0
+        for j in range(1, A):
+            if q[b, j] > q[b, best]:
+                best = j
+        out[b] = best
+        c = 0
+        for j in range(A):
+            if q[b, j] == q[b, best]:
+                c += 1
+        if c > 1:
+            any_tie = True
+    if any_tie:
+        for b in range(n):
+            m = q[b, out[b]]
+            best, best_v = 0, -1.0
+            for j in range(A):
+                u = rng.random()
+                v = u if q[b, j] == m else 0.0
+                if v > best_v:
+                    best, best_v = j, v
+            out[b] = best
