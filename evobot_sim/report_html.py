@@ -280,6 +280,18 @@ def _checks(s: dict, p: str) -> str:
                                 "95 % bootstrap", "stored beats random"], rows))
         elif tasks:
             parts.append(_grid(tasks, f"{q}tasks", "task"))
+    if s.get("check") == "calibration":  # calibrate --report's validation.json
+        units = s.get("units") or {}
+        sim = s.get("sim") or {}
+        parts.append(f"<p><b>Calibration:</b> parameters fitted to {esc(s.get('logs', '?'))} real EvoBot logs</p>"
+                     + table(["parameter", "value", "unit"], [[esc(k), _val(v, f"{p}sim/{_k(k)}"), esc(units.get(k, ""))]
+                                                             for k, v in sim.items()]))
+        rows = [r for r in s.get("validation") or [] if isinstance(r, dict)]
+        parts.append("<p><b>Validation:</b> the simulator's statistics beside the real logs'</p>"
+                     + table(["quantity", "condition", "real", "sim", "unit"],
+                             [[esc(r.get("quantity", "")), esc(r.get("condition", "")),
+                               _val(r.get("real"), f"{p}validation/{i}/real"), _val(r.get("sim"), f"{p}validation/{i}/sim"),
+                               esc(r.get("unit", ""))] for i, r in enumerate(rows)]))
     return "<h2>Checks</h2>" + "".join(parts) if parts else ""
 
 

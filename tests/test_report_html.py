@@ -316,3 +316,15 @@ def test_a_command_that_writes_a_results_folder_writes_its_page_last(tmp_path, c
     cap = capsys.readouterr()
     json.loads(cap.out)  # stdout stays pure JSON: the page's line goes to stderr
     assert cap.err.strip().splitlines()[-1] == f"report: {out / 'report.html'}"
+
+
+def test_a_calibration_report_folder_gets_a_page_from_its_validation_json(tmp_path):
+    """calibrate --report writes validation.json beside validation.md/.csv/.png; the page shows its numbers."""
+    from evobot_sim.report_html import write_report_html
+
+    doc = {"check": "calibration", "sim": {"ir_sigma_x": 0.0123}, "units": {"ir_sigma_x": "1"},
+           "validation": [{"quantity": "IR sigma", "condition": "200 mm", "real": 1.5, "sim": 1.25, "unit": "mm"}],
+           "drift": None, "seed": 0, "logs": 7}
+    (tmp_path / "validation.json").write_text(json.dumps(doc))
+    page = write_report_html(tmp_path).read_text()
+    assert "0.0123" in page and "1.25" in page and "http" not in page

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.atomic_io import atomic_write_text
+from agents.atomic_io import atomic_write_json, atomic_write_text
 
 from evobot_sim.calibration.logs import MAD_TO_SIGMA, mad_sigma, theil_sen
 
@@ -145,7 +145,11 @@ def _fmt(v) -> str:
 
 
 def write_report(doc: dict, folder, drift_rows: list[dict] | None = None, seed: int = 0) -> list[Path]:
-    """``validation.csv``, ``validation.png`` and ``validation.md`` in ``folder``."""
+    """``validation.csv``, ``validation.png``, ``validation.md`` and ``validation.json`` in ``folder``.
+
+    ``validation.json`` holds the same rows and the fitted values, for the folder's
+    ``report.html`` (:mod:`evobot_sim.report_html`).
+    """
     from evobot_sim.plots import plt, save
 
     folder = Path(folder)
@@ -178,7 +182,11 @@ def write_report(doc: dict, folder, drift_rows: list[dict] | None = None, seed: 
     save(fig, folder / "validation.png")
 
     atomic_write_text(folder / "validation.md", _markdown(doc, rows, drift_rows))
-    return [folder / "validation.md", folder / "validation.csv", folder / "validation.png"]
+    atomic_write_json(folder / "validation.json",
+                      {"check": "calibration", "sim": {k: e["value"] for k, e in doc["sim"].items()},
+                       "units": {k: e["unit"] for k, e in doc["sim"].items()}, "validation": rows,
+                       "drift": drift_rows, "seed": seed, "logs": len(doc["provenance"]["files"])})
+    return [folder / "validation.md", folder / "validation.csv", folder / "validation.png", folder / "validation.json"]
 
 
 def _markdown(doc: dict, rows: list[dict], drift_rows) -> str:

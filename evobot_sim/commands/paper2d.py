@@ -144,6 +144,7 @@ def _run(args) -> int:
     if args.workers < 1:
         raise InputError(f"--workers must be >= 1, got {args.workers}")
     out = args.out or ("results/paper2d_full" if args.full else "results/paper2d")
+    args.out = out  # the folder cli.main writes report.html into
     common = dict(workers=args.workers, backend=args.backend, progress=not args.no_progress)
     fig = args.figure
     if fig == "growth":
