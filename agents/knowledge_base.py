@@ -6,7 +6,8 @@ which is what :mod:`agents.exploration` reads through :attr:`KnowledgeBase.nodes
 :attr:`KnowledgeBase.node_norms`.
 
 Online update (Section 3.1): :meth:`KnowledgeBase.add_task` trains Algorithm 1 on
-{current node weights} ∪ {w_T}; the raw task weights are *not* kept.  The very first
+{current node weights} ∪ {w_T}; the raw task weights are not trained on again (they are kept
+only in the retention archive, :mod:`agents.retention`, which the paper's rule never reads).  The very first
 add (empty knowledge base) trains a fresh map of ``config.initial_nodes`` nodes drawn
 uniform in [0, 1) (as the authors' ``GSOM_add_new.m``) on {w_T} alone.  (That code
 restarts from a random map whenever the map still has ≤ N nodes; here a non-empty
@@ -31,7 +32,18 @@ File format (``.npz``, version :data:`FORMAT_VERSION`; written atomically throug
 ``fingerprint``     str, :attr:`agents.features.FeatureSpec.fingerprint` ("" if unknown)
 ``n_actions``, ``n_features``, ``n_tasks`` (tasks added), ``n_updates`` (training calls): int
 ``seed``            str (decimal; seeds may exceed 64 bits)
+``growth_rule``     str, :class:`~agents.gsom_retentive.GrowthRule` as JSON (format 2)
+``archive``         float64 (n_tasks, D), every stored task vector (format 2, issue 17)
+``retention``       float64 (n_tasks, n_updates), the retention matrix R (format 2,
+                    :mod:`agents.retention`; NaN before a task was stored)
 ================  ==========================================================
+
+Format 1 files (before issue 17: no growth rule, archive or retention) still load; their
+:attr:`KnowledgeBase.retention` is ``None`` (the matrix is absent) and stays so.
+
+Growth rule (issue 17): ``rule=GrowthRule("vigilance", rho)`` or ``"repair"`` stores tasks so
+that every stored task keeps a best cosine ≥ ρ (:mod:`agents.gsom_retentive`); the
+default ``"paper"`` is the online update above, bit for bit.
 
 Loading validates all of it and raises ``KnowledgeBaseError("<path>: <problem>")`` (one
 line) for every file it cannot use: a missing path, a folder or other non-regular file,
@@ -56,15 +68,19 @@ import numpy as np
 
 from .atomic_io import atomic_open, remove_stale_temps
 from .gsom import GSOM, GSOMConfig, TrainLog
+from .gsom_retentive import GrowthRule, repair, vigilance_add
+from .retention import RetentionRecord
 from .similarity import cosine_to_rows, row_norms
 
 __all__ = ["FORMAT_VERSION", "KnowledgeBase", "KnowledgeBaseError", "QuantisationReport", "file_problem",
            "task_vectors"]
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 _INT_KEYS = ("format_version", "side", "n_actions", "n_features", "n_tasks", "n_updates")
 _STR_KEYS = ("config", "fingerprint", "seed")
 _KEYS = _INT_KEYS + _STR_KEYS + ("nodes", "errors")
+_KEYS_V2 = ("growth_rule", "archive", "retention")
 
 
 class KnowledgeBaseError(ValueError):
@@ -154,10 +170,12 @@ class KnowledgeBase:
         Algorithm 1 hyperparameters.
     seed : int, optional
         Non-negative seed; ``None`` draws one from the OS (and stores it).
+    rule : GrowthRule, optional
+        How tasks are stored (default: the paper's online update).
     """
 
     def __init__(self, n_actions: int, n_features: int, fingerprint: str | None = None,
-                 config: GSOMConfig | None = None, seed: int | None = 0):
+                 config: GSOMConfig | None = None, seed: int | None = 0, rule: GrowthRule | None = None):
         if int(n_actions) != n_actions or int(n_features) != n_features or n_actions < 1 or n_features < 1:
             raise KnowledgeBaseError(
                 f"n_actions and n_features must be positive integers, got {n_actions}, {n_features}")
@@ -168,11 +186,13 @@ class KnowledgeBase:
         self.n_actions, self.n_features = int(n_actions), int(n_features)
         self.fingerprint = fingerprint or ""
         self.config = config or GSOMConfig()
+        self.rule = rule or GrowthRule()
         self.seed = int(seed)
         self.n_tasks = 0
         self.n_updates = 0
         self.last_log: TrainLog | None = None
         self._gsom: GSOM | None = None
+        self.retention: RetentionRecord | None = RetentionRecord(self.dim)  # None: a format-1 file's
         self._set_cache()
 
     # ------------------------------------------------------------------ what exploration reads
@@ -222,14 +242,27 @@ class KnowledgeBase:
     # ------------------------------------------------------------------ training
     def _train(self, X: np.ndarray, progress: bool) -> TrainLog:
         rng = np.random.default_rng([self.seed, self.n_updates])
-        if self._gsom is None:  # first add: fresh uniform [0, 1) map on the new tasks alone
-            gsom, inputs = GSOM.random(self.dim, self.config, rng), X
-        else:  # Section 3.1: {current node weights} ∪ {new task weights}
-            gsom, inputs = GSOM(self._nodes, self.config, rng), np.vstack([self._nodes, X])
-        log = gsom.train(inputs, progress=progress)
+        rec, rule = self.retention, self.rule
+        if rule.retentive and rec is None:
+            raise KnowledgeBaseError(f"growth rule {rule.rule!r} needs the task archive, which a format-1 "
+                                     "knowledge base lacks")
+        if rule.rule == "vigilance" and self._gsom is not None and X.shape[0] == 1:
+            gsom, log = vigilance_add(GSOM(self._nodes, self.config, rng, errors=self.errors),
+                                      lambda: rec.winners(self._nodes), X[0], rule.rho)
+        else:
+            if self._gsom is None:  # first add: fresh uniform [0, 1) map on the new tasks alone
+                gsom, inputs = GSOM.random(self.dim, self.config, rng), X
+            else:  # Section 3.1: {current node weights} ∪ {new task weights}
+                gsom, inputs = GSOM(self._nodes, self.config, rng), np.vstack([self._nodes, X])
+            log = gsom.train(inputs, progress=progress)
+            if rule.retentive:  # issue 17: lift every stored task the training left below ρ
+                gsom, fix = repair(gsom, np.vstack([rec.archive, X]), rule.rho)
+                log.repair = fix.to_dict()
         self._gsom, self.last_log = gsom, log
         self.n_updates += 1
         self._set_cache()
+        if rec is not None:
+            rec.record(X, self._nodes, self._norms)
         return log
 
     def add_task(self, w, progress: bool = False) -> TrainLog:
@@ -279,7 +312,8 @@ class KnowledgeBase:
         return {"nodes": self.n_nodes, "side": self.side, "dim": self.dim, "n_actions": self.n_actions,
                 "n_features": self.n_features, "fingerprint": self.fingerprint, "n_tasks": self.n_tasks,
                 "n_updates": self.n_updates, "seed": self.seed, "format_version": FORMAT_VERSION,
-                "total_error": float(self.errors.sum()), "config": asdict(self.config)}
+                "total_error": float(self.errors.sum()), "config": asdict(self.config),
+                "growth_rule": asdict(self.rule)}
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | os.PathLike) -> None:
@@ -290,7 +324,10 @@ class KnowledgeBase:
             "fingerprint": np.str_(self.fingerprint), "n_actions": np.int64(self.n_actions),
             "n_features": np.int64(self.n_features), "n_tasks": np.int64(self.n_tasks),
             "n_updates": np.int64(self.n_updates), "seed": np.str_(str(self.seed)),
+            "growth_rule": np.str_(self.rule.to_json()),
         }
+        if self.retention is not None:  # a KB loaded from a format-1 file has none: the keys are left out
+            arrays.update(archive=self.retention.archive, retention=self.retention.matrix)
         with atomic_open(path, "wb") as fh:
             np.savez(fh, **arrays)
 
@@ -324,7 +361,8 @@ class KnowledgeBase:
             missing = [k for k in _KEYS if k not in z.files]
             if missing:
                 fail(f"missing key(s) {', '.join(missing)} (not a knowledge-base file?)")
-            for k in _KEYS:
+            keys = _KEYS + tuple(k for k in _KEYS_V2 if k in z.files)
+            for k in keys:
                 try:
                     d[k] = z[k]
                 except Exception as exc:  # truncated / bad CRC / object array / absurd header (MemoryError)
@@ -343,12 +381,14 @@ class KnowledgeBase:
             if a.shape != () or a.dtype.kind not in "iu":
                 fail(f"{k} must be an integer scalar, got dtype {a.dtype} shape {a.shape}")
             v[k] = int(a)
-        for k in _STR_KEYS:
+        for k in _STR_KEYS + (("growth_rule",) if "growth_rule" in d else ()):
             if d[k].shape != () or d[k].dtype.kind != "U":
                 fail(f"{k} must be a string scalar, got dtype {d[k].dtype} shape {d[k].shape}")
             v[k] = str(d[k])
-        if v["format_version"] != FORMAT_VERSION:
-            fail(f"unknown format version {v['format_version']} (this version reads {FORMAT_VERSION})")
+        if v["format_version"] not in READABLE_VERSIONS:
+            fail(f"unknown format version {v['format_version']} (this version reads {READABLE_VERSIONS})")
+        if v["format_version"] >= 2 and "growth_rule" not in d:
+            fail("missing key growth_rule (format 2 files have it)")
         if fingerprint is not None and v["fingerprint"] != fingerprint:
             fail(f"feature fingerprint {v['fingerprint']!r} does not match the expected {fingerprint!r}")
         A, F, side = v["n_actions"], v["n_features"], v["side"]
@@ -379,7 +419,23 @@ class KnowledgeBase:
         if seed < 0:
             fail(f"seed must be non-negative, got {seed}")
         try:
-            kb = cls(A, F, v["fingerprint"], config, seed)
+            rule = GrowthRule.from_json(v["growth_rule"]) if "growth_rule" in v else GrowthRule()
+        except (ValueError, TypeError, RecursionError) as exc:
+            fail(f"bad growth rule: {_one_line(exc)[:300]}")
+        rec = None
+        if ("archive" in d) != ("retention" in d):
+            fail("archive and retention must be both present or both absent")
+        if "archive" in d:
+            rec = RetentionRecord(A * F)
+            rec.archive, rec.matrix = d["archive"], d["retention"]
+            why = rec.problem(v["n_tasks"], v["n_updates"])
+            if why:
+                fail(why)
+        elif rule.retentive:
+            fail(f"growth rule {rule.rule!r} needs the task archive, which is missing")
+        try:
+            kb = cls(A, F, v["fingerprint"], config, seed, rule)
+            kb.retention = rec
             kb.n_tasks, kb.n_updates = v["n_tasks"], v["n_updates"]
             if side:
                 kb._gsom = GSOM(nodes, config, errors=errors)

@@ -297,3 +297,75 @@ def test_bench_kb_smoke(capsys):
         assert abs(qe["span"] - qe["coef"]) < 0.02 and abs(qe["direct"] - qe["coef"]) < 0.02
     code, _, err = run(capsys, "bench", "kb", "--sides", 0)
     assert code == 2 and len(err.strip().splitlines()) == 1
+
+
+# ---------------------------------------------------------------- issue 17: growth rule and retention
+def _many(n: int = 12, seed: int = 4) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    W = rng.random((n, A, F))
+    for k in range(n):
+        g = int(rng.integers(0, 6))
+        W[k, :, 2 * g: 2 * g + 2] += 3.0
+    return W
+
+
+def test_build_online_with_the_vigilance_rule_and_info_shows_retention(tmp_path, capsys):
+    src, kb_path = tmp_path / "w.npy", tmp_path / "kb.npz"
+    np.save(src, _many())
+    code, out, err = run(capsys, "kb", "build", src, "-o", kb_path, "--online", "--rule", "vigilance",
+                         "--rho", 0.97, *FAST, "--json")
+    assert code == 0, err
+    built = json.loads(out)
+    assert built["growth_rule"] == {"rule": "vigilance", "rho": 0.97}
+    assert built["retention"]["worst_ever"] >= 0.97
+    kb = KnowledgeBase.load(kb_path)
+    assert kb.rule.rule == "vigilance" and kb.rule.rho == 0.97 and kb.retention.matrix.shape == (12, 12)
+    code, out, err = run(capsys, "kb", "info", kb_path, "--json")
+    assert code == 0, err
+    r = json.loads(out)["retention"]
+    R = kb.retention.matrix
+    assert r["present"] and r["final_min"] == pytest.approx(R[:, -1].min())
+    assert r["final_mean"] == pytest.approx(R[:, -1].mean()) and r["per_task"]["final"] == pytest.approx(R[:, -1])
+    assert r["curve"]["tasks_stored"] == list(range(1, 13))
+    code, out, _ = run(capsys, "kb", "info", kb_path, "--per-task")
+    assert code == 0 and "growth rule vigilance (rho 0.97)" in out
+    assert f"min {R[:, -1].min():.4f}, mean {R[:, -1].mean():.4f}" in out and out.count("  task ") == 12
+
+
+def test_info_says_the_matrix_is_absent_for_a_format_1_file(tmp_path, capsys):
+    import agents.knowledge_base as kbmod
+
+    src, kb_path, old = tmp_path / "w.npy", tmp_path / "kb.npz", tmp_path / "old.npz"
+    np.save(src, weights())
+    assert run(capsys, "kb", "build", src, "-o", kb_path, *FAST)[0] == 0
+    with np.load(kb_path) as z:
+        d = {k: z[k] for k in z.files if k in kbmod._KEYS}
+    d["format_version"] = np.int64(1)
+    np.savez(old, **d)
+    code, out, err = run(capsys, "kb", "info", old)
+    assert code == 0, err
+    assert "retention matrix: absent" in out
+    code, out, _ = run(capsys, "kb", "info", old, "--json")
+    assert json.loads(out)["retention"]["present"] is False
+
+
+@pytest.mark.parametrize("rho", ["0", "1.5", "nan"])
+def test_build_refuses_a_bad_rho(tmp_path, capsys, rho):
+    src = tmp_path / "w.npy"
+    np.save(src, weights())
+    code, _, err = run(capsys, "kb", "build", src, "-o", tmp_path / "kb.npz", "--rule", "vigilance", "--rho", rho)
+    assert code == 2 and err.count("\n") == 1 and "--rho" in err and "rho must be" in err
+    assert not (tmp_path / "kb.npz").exists()
+
+
+def test_bench_kb_rules_prints_ratios_against_the_paper_rule(capsys):
+    """Structure only (no speed is asserted): every rule timed on the same map, ratio vs the paper's."""
+    code, out, err = run(capsys, "bench", "kb", "--rules", "--sides", 2, "--dim", 27, "--passes", 10,
+                         "--repeat", 1, "--archive", 6, "--json")
+    assert code == 0, err
+    r = json.loads(out)["results"][0]
+    assert set(r["seconds"]) == {"paper", "vigilance", "repair"} and set(r["ratio_vs_paper"]) == {"vigilance", "repair"}
+    assert r["nodes_after"]["paper"] == 4  # growth off: the paper's add stays at N
+    assert r["nodes_after"]["vigilance"] == 9  # every node is a stored task's best node: the map must grow
+    code, _, err = run(capsys, "bench", "kb", "--rules", "--dim", 25)
+    assert code == 2 and "multiple of 9" in err

@@ -43,6 +43,9 @@ def test_study_discovers_tasks_builds_a_kb_and_writes_the_report(study):
     assert on_disk["results"]["T1"]["epsilon_greedy"]["advice_share"] == 0.0
     assert on_disk["results"]["T1"]["greedy"]["advice_share"] == 0.0  # the ε = 0 control ran too
     assert on_disk["results"]["T1"]["som_advice"]["advice_share"] > 0.3  # ε = 0.7 of the steps are advised
+    ret = on_disk["kb_retention"]  # issue 17: the retention of the stored sources, from the knowledge base's record
+    assert ret["present"] and ret["tasks"] == len(s["source_tasks"]) and len(ret["curve"]["min"]) == ret["adds"] == 1
+    assert abs(ret["final_min"] - min(on_disk["som_map"]["best_node_cosine_per_task"].values())) < 1e-4
 
 
 def test_study_runs_the_arena_and_source_checks_and_saves_the_source_weights(study):

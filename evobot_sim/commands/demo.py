@@ -161,6 +161,10 @@ def _print(out: str, name: str, summary: dict) -> None:
         cells = "  ".join(f"{s}: {v['mean_return']:.0f} ± {v['ci95']:.0f} ({v['goals_per_run']} goals)" for s, v in row.items())
         print(f"  {target}  {cells}")
     print(f"  {summary['paper']}")
+    ret = summary.get("kb_retention", {})
+    if ret.get("present"):
+        print(f"  knowledge base: {summary['som_map'].get('nodes', '?')} nodes for {ret['tasks']} sources; best-node "
+              f"cosine of the stored sources: min {ret['final_min']:.3f}, mean {ret['final_mean']:.3f} (retention)")
     print(f"  arena check: {summary['arena_check']['line']}")
     src = summary["source_check"]
     for line in (source_check.lines(src) if "tasks" in src else [f"source-policy check: {src['verdict']}"]):

@@ -6,9 +6,14 @@
     array; an ``n_actions`` / ``fingerprint`` entry in the ``.npz`` is used when the
     option is not given).  All inputs are trained in one go (``build``), or one task at
     a time with ``--online`` (the Section 3.1 online update, as an agent would).
-``kb info FILE [--inputs WEIGHTS] [--json]``
-    grid, nodes, sizes, fingerprint, tasks, config; with ``--inputs``: each input's best
-    cosine and winning node, and the mean quantisation error 1 - cos.
+    ``--rule vigilance|repair --rho R`` stores them with a retentive growth rule (issue 17,
+    :mod:`agents.gsom_retentive`: every stored task keeps a best cosine >= R); the
+    default ``--rule paper`` is the paper's update.
+``kb info FILE [--inputs WEIGHTS] [--per-task] [--json]``
+    grid, nodes, sizes, fingerprint, tasks, config, growth rule and the retention matrix
+    (min / mean best cosine of the stored tasks after the last add, the worst ever, and
+    with ``--per-task`` each task's; "absent" for a format-1 file); with ``--inputs``:
+    each input's best cosine and winning node, and the mean quantisation error 1 - cos.
 
 A file that cannot be used (missing, a folder, not an ``.npy``/``.npz``, no or non-numeric
 weights, wrong shapes, non-finite or overflowing values, a malformed knowledge base) is
@@ -28,7 +33,9 @@ from pathlib import Path
 import numpy as np
 
 from agents.gsom import GSOMConfig
+from agents.gsom_retentive import RULES, GrowthRule
 from agents.knowledge_base import KnowledgeBase, file_problem, task_vectors
+from agents.retention import retention_summary
 from evobot_sim.errors import InputError
 
 _CONFIG_OPTS = {  # option -> (GSOMConfig field, type)
@@ -50,6 +57,9 @@ def register(subparsers) -> None:
     b.add_argument("--fingerprint", help="feature-spec fingerprint the weights refer to")
     b.add_argument("--online", action="store_true", help="add tasks one at a time (Section 3.1 online update)")
     b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--rule", choices=RULES, default="paper",
+                   help="growth rule (default paper; vigilance/repair keep every stored task >= --rho, issue 17)")
+    b.add_argument("--rho", type=float, default=0.95, help="vigilance rho in (0, 1] (default 0.95)")
     for name, typ in _CONFIG_OPTS.items():
         default = getattr(GSOMConfig(), name)
         b.add_argument("--" + name.replace("_", "-"), type=typ, default=None,
@@ -62,6 +72,7 @@ def register(subparsers) -> None:
     i.add_argument("--inputs", type=Path, help=".npy/.npz weights to quantise (best cosine per input)")
     i.add_argument("--key", help="array name inside an .npz --inputs file")
     i.add_argument("--fingerprint", help="refuse the file unless its feature fingerprint is this")
+    i.add_argument("--per-task", action="store_true", help="print every stored task's retention")
     i.add_argument("--json", action="store_true", help="print a JSON summary")
     i.set_defaults(func=run)
 
@@ -171,12 +182,19 @@ def _check_output(out: Path, inputs) -> None:
         raise InputError(f"{out}: is also an input, refusing to overwrite it")
 
 
+def _rule(args) -> GrowthRule:
+    try:
+        return GrowthRule(args.rule, args.rho)
+    except ValueError as exc:
+        raise InputError(f"--rho: {exc}") from None
+
+
 def _build(args) -> int:
     _check_output(args.output, args.inputs)
-    config = _config(args)
+    config, rule = _config(args), _rule(args)
     tasks, fp = _load_tasks(args.inputs, args.key, args.n_actions, args.fingerprint)
     M, A, F = tasks.shape
-    kb = KnowledgeBase(A, F, fp, config, args.seed)
+    kb = KnowledgeBase(A, F, fp, config, args.seed, rule)
     t0 = time.perf_counter()
     if args.online:
         logs = [kb.add_task(t, progress=args.progress) for t in tasks]
@@ -189,7 +207,8 @@ def _build(args) -> int:
         raise InputError(f"{args.output}: cannot write: {exc.strerror or _one_line(exc)}") from None
     q = kb.quantisation_report(tasks)
     out = {"output": str(args.output), **kb.summary(), "mode": "online" if args.online else "build",
-           "seconds": round(seconds, 3), "growth": [log.to_dict() for log in logs], "quantisation": q.to_dict()}
+           "seconds": round(seconds, 3), "growth": [log.to_dict() for log in logs], "quantisation": q.to_dict(),
+           "retention": retention_summary(kb, per_task=False)}
     if args.json:
         print(json.dumps(_strict(out), indent=2))
     else:
@@ -197,12 +216,15 @@ def _build(args) -> int:
               f"from {M} task(s) ({out['mode']}, {seconds:.2f} s)")
         print(f"mean quantisation error 1-cos over the inputs: {q.mean_error:.4f} "
               f"(min best cosine {q.best_cosine.min():.4f})")
+        r = out["retention"]
+        print(f"growth rule {rule.rule} (rho {rule.rho}); retention after the last add: min {r['final_min']:.4f}, "
+              f"mean {r['final_mean']:.4f}; worst ever {r['worst_ever']:.4f} (task {r['worst_ever_task']})")
     return 0
 
 
 def _info(args) -> int:
     kb = KnowledgeBase.load(args.file, fingerprint=args.fingerprint)
-    out = {"file": str(args.file), **kb.summary()}
+    out = {"file": str(args.file), **kb.summary(), "retention": retention_summary(kb)}
     if args.inputs is not None:
         if kb.is_empty:
             raise InputError(f"{args.file}: the knowledge base is empty, nothing to compare --inputs with")
@@ -223,12 +245,30 @@ def _info(args) -> int:
           f"fingerprint {kb.fingerprint or '(none)'}")
     print(f"  total error E of the last training {out['total_error']:.4f}")
     print("  config " + " ".join(f"{k}={v}" for k, v in out["config"].items()))
+    print(f"  growth rule {kb.rule.rule} (rho {kb.rule.rho})")
+    _print_retention(out["retention"], args.per_task)
     if "quantisation" in out:
         q = out["quantisation"]
         for j, (c, w) in enumerate(zip(q["best_cosine"], q["winner_grid"])):
             print(f"  input {j}: best cosine {c:.4f} at node (row {w[0]}, col {w[1]})")
         print(f"  mean quantisation error 1-cos: {q['mean_quantisation_error']:.4f}")
     return 0
+
+
+def _print_retention(r: dict, per_task: bool) -> None:
+    if not r["present"]:
+        print("  retention matrix: absent (format-1 file, written before retention was recorded)")
+        return
+    if r["final_min"] is None:
+        print("  retention matrix: empty (no task stored)")
+        return
+    print(f"  retention matrix: {r['tasks']} tasks x {r['adds']} adds; after the last add min "
+          f"{r['final_min']:.4f}, mean {r['final_mean']:.4f}; worst ever {r['worst_ever']:.4f} "
+          f"(task {r['worst_ever_task']})")
+    if per_task:
+        p = r["per_task"]
+        for t, (f, lo, k) in enumerate(zip(p["final"], p["lowest"], p["added_at"])):
+            print(f"  task {t}: added at add {k}, best cosine now {f:.4f}, lowest {lo:.4f}")
 
 
 def _strict(o):

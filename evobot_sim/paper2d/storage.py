@@ -131,8 +131,10 @@ def _kb_job(cfg: dict, threshold: float, weights_files: list[str], weights_keys:
         seconds.append(time.perf_counter() - t)
         report_progress(len(chunk))
     q = kb.quantisation_report(W)  # how well the final map represents every stored task
+    curve = kb.retention.summary(per_task=False)["curve"]  # issue 17: min / mean best cosine after every add
     return {"n_tasks": np.array(n_tasks), "n_nodes": np.array(n_nodes), "seconds": np.array(seconds),
-            "best_cosine": q.best_cosine}
+            "best_cosine": q.best_cosine, "retention_min": np.array(curve["min"]),
+            "retention_mean": np.array(curve["mean"])}
 
 
 def fig_scaling(cfg: ScalingConfig, out: str | Path, workers: int = 2, backend: str = "process",
@@ -159,7 +161,12 @@ def fig_scaling(cfg: ScalingConfig, out: str | Path, workers: int = 2, backend: 
         final[str(g)] = {"nodes": int(r["n_nodes"][-1]), "nodes_per_task": round(float(r["n_nodes"][-1] / r["n_tasks"][-1]), 4),
                          "kb_seconds": round(float(r["seconds"].sum()), 1),
                          "mean_best_cosine_of_stored_tasks": round(float(np.mean(r["best_cosine"])), 4),
-                         "min_best_cosine_of_stored_tasks": round(float(np.min(r["best_cosine"])), 4)}
+                         "min_best_cosine_of_stored_tasks": round(float(np.min(r["best_cosine"])), 4),
+                         # issue 17: the retention curve (min / mean best cosine of the stored tasks) per add
+                         "worst_best_cosine_ever": round(float(np.min(r["retention_min"])), 4),
+                         "retention_curve": {"tasks": r["n_tasks"].tolist(),
+                                             "min": np.round(r["retention_min"], 4).tolist(),
+                                             "mean": np.round(r["retention_mean"], 4).tolist()}}
     a1.set(xlabel="tasks stored", ylabel="SOM nodes", title="(a) nodes needed")
     a2.set(xlabel="tasks stored", ylabel="nodes per task", title="(b) nodes per task", yscale="log")
     for a in (a1, a2):

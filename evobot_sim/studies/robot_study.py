@@ -49,6 +49,7 @@ import numpy as np
 
 from agents.features import ROBOT_REPRESENTATIONS, FeatureSpec
 from agents.knowledge_base import KnowledgeBase
+from agents.retention import retention_summary
 
 from evobot_sim.robot.drive import N_ACTIONS
 from evobot_sim.runner import Job, run_jobs
@@ -143,7 +144,9 @@ class StudyPlan:
         summary.update({"representation": self.cfg.representation, "n_features": self.spec.n_features,
                         "feature_fingerprint": self.spec.fingerprint, "wall_time_s": round(wall_s, 2),
                         "kb_build_s": round(self.t_kb, 2), "workers": workers, "backend": backend,
-                        "kb_in": self.kb_in})
+                        "kb_in": self.kb_in,
+                        # issue 17: how well the knowledge base still holds every source it stored
+                        "kb_retention": retention_summary(self.kb)})
         summary.update(self.checks)
         report_robot.write_summary(self.out, summary)
         return summary
