@@ -22,6 +22,8 @@ import math
 import numpy as np
 from numba import njit
 
+from agents.qlambda_numba import greedy_batch
+
 __all__ = ["WorldArrays", "active_features", "check_compilable", "evaluate_greedy_compiled", "world_step"]
 
 
@@ -204,7 +206,7 @@ def _evaluate(rows, env_rows, F, n_env, onehot, low, scale, top, offset, req, mo
                         code += 1 << s
                 for a in range(A):
                     q[j, a] += env_rows[owner * (1 << n_env) + code, a]
-        _greedy_rows(q, n_live, rng, acts)
+        greedy_batch(q[:n_live], rng, acts[:n_live])  # the first n_live rows: one tie block for all
         n_keep = 0
         for j in range(n_live):
             i = live[j]
@@ -234,30 +236,3 @@ def _evaluate(rows, env_rows, F, n_env, onehot, low, scale, top, offset, req, mo
     return ret
 
 
-@njit(cache=True)
-def _greedy_rows(q, n, rng, out):
-    """:func:`agents.exploration.greedy_actions` on the first ``n`` rows of ``q`` (one tie block for all)."""
-    A = q.shape[1]
-    any_tie = False
-    for b in range(n):
-        best = 0
-        for j in range(1, A):
-            if q[b, j] > q[b, best]:
-                best = j
-        out[b] = best
-        c = 0
-        for j in range(A):
-            if q[b, j] == q[b, best]:
-                c += 1
-        if c > 1:
-            any_tie = True
-    if any_tie:
-        for b in range(n):
-            m = q[b, out[b]]
-            best, best_v = 0, -1.0
-            for j in range(A):
-                u = rng.random()
-                v = u if q[b, j] == m else 0.0
-                if v > best_v:
-                    best, best_v = j, v
-            out[b] = best
