@@ -171,9 +171,11 @@ def _print(out: str, name: str, summary: dict) -> None:
         print(f"  {line}")
     answers = summary.get("transfer", {}).get("answers", {}).get("som_advice", {})
     for target, a in answers.items():
-        print(f"  SOM advice on {target}: beats eps-greedy {_yes(a['beats_epsilon_greedy'])}, greedy "
-              f"{_yes(a['beats_greedy'])}, the unrelated-knowledge control {_yes(a['beats_unrelated_kb'])}, every fixed "
-              f"source {_yes(a['beats_every_fixed_source'])}")
+        parts = [f"{what} {_yes(a[key])}" for what, key in (
+            ("eps-greedy", "beats_epsilon_greedy"), ("greedy", "beats_greedy"),
+            ("the unrelated-knowledge control", "beats_unrelated_kb"), ("every fixed source", "beats_every_fixed_source"))
+            if a.get(key) is not None]  # an arm that did not run is left out
+        print(f"  SOM advice on {target}: beats {', '.join(parts) or 'no other arm ran'}")
     sel = summary.get("transfer", {}).get("selection", {}).get("som_advice", {})
     for target, e in sel.items():
         if "winner_is_nearest_share" in e:
