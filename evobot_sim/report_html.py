@@ -203,12 +203,30 @@ def _verdicts(s: dict, p: str) -> str:
     for k in ("verdict", "line"):
         if isinstance(s.get(k), str):
             lines.append(esc(s[k]))
-    paper = s.get("paper")
+    paper = s.get("paper") or PAPER2D_CLAIMS.get(str(s.get("figure", "")).split("_tabular")[0])
     if not lines and not paper:
         return ""
     claim = f"<div><b>The paper</b><p>{esc(paper)}</p></div>" if paper else ""
     return ("<h2>Verdict</h2><div class='claim'>" + claim + "<div><b>This run</b><ul>"
             + "".join(f"<li>{x}</li>" for x in lines) + "</ul></div></div>")
+
+
+# The paper's words for each 2D figure (Section 4.1), for figure folders whose JSON has no "paper" entry;
+# docs/results_paper2d.md holds the claims table with our numbers beside them.
+PAPER2D_CLAIMS = {
+    "som_map": "Fig. 1: after the 5 tasks (1000 episodes) the SOM knowledge base is an 8x8 map with linear function "
+               "approximation (5x5 tabular); tasks with distant goals form distinct clusters.",
+    "returns": "Fig. 2 (ε = 0.3): SOM advice accumulates more return than ε-greedy on the related tasks 4 and 5, is "
+               "comparable on the unrelated tasks 2 and 3, and gives no gain on task 1.",
+    "advice": "Fig. 3: the cosine of the winning node rises during learning; the winner fluctuates early, then settles.",
+    "sweep": "Fig. 4 (several ε, incl. ε = 1): SOM advice consistently gives higher average returns than ε-greedy on "
+             "the related tasks 4 and 5, comparable ones on the unrelated tasks 2 and 3, and no gain on task 1.",
+    "ppr": "Fig. 5: SOM advice beats probabilistic policy reuse on task 5 (library / knowledge base from tasks 1-4).",
+    "scaling": "Fig. 6: nodes per stored task fall as tasks are added (the knowledge base stays compact).",
+    "growth": "Section 3.1.1: the map grows only when the stored vectors are not represented well enough (G_T).",
+    "controls": "Not in the paper: controls (greedy, zero initialisation, unrelated knowledge) the paper did not run.",
+    "gsom_rules": "Section 3.1 / Algorithm 2: the knowledge base is Algorithm 1 run on the nodes and the new task.",
+}
 
 
 _RESULT_COLS = ("mean_return", "ci95", "runs", "goals_per_run", "steps_per_run", "advice_share", "advice_differs_share")

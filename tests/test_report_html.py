@@ -328,3 +328,12 @@ def test_a_calibration_report_folder_gets_a_page_from_its_validation_json(tmp_pa
     (tmp_path / "validation.json").write_text(json.dumps(doc))
     page = write_report_html(tmp_path).read_text()
     assert "0.0123" in page and "1.25" in page and "http" not in page
+
+
+def test_a_2d_figure_page_shows_the_papers_claim_beside_this_run(tmp_path):
+    from evobot_sim.report_html import PAPER2D_CLAIMS, write_report_html
+
+    for name in ("returns", "ppr"):
+        shutil.copy(f"docs/paper2d_full/{name}.json", tmp_path / f"{name}.json")
+    page = write_report_html(tmp_path).read_text()
+    assert "<b>The paper</b>" in page and html.escape(PAPER2D_CLAIMS["returns"]) in page
