@@ -17,8 +17,9 @@ the page's shape is fixed and the variable parts are lists of rows built here wi
 second language for no gain; ``substitute`` raises on a missing field, never leaves a blank.
 
 Folders without ``summary.json`` (``arena-check --out``, ``source-check --out``, a
-``paper2d`` figure folder) are reported from their ``arena_check.json``,
-``source_check.json`` or ``<figure>.json``; a folder whose sub-folders hold summaries
+``paper2d`` figure folder, ``calibrate --report``) are reported from their ``arena_check.json``,
+``source_check.json``, ``<figure>.json`` (with the paper's claim for that figure,
+:data:`PAPER2D_CLAIMS`) or ``validation.json``; a folder whose sub-folders hold summaries
 (``results/demo/`` with ``paper/`` and ``working/``) gets an index page linking theirs.
 """
 
