@@ -89,6 +89,17 @@ def world_step(pos, bits, b, a, moves, free_lo, free_hi, centers, radii, req, n_
 
 
 @njit(cache=True)
+def _stimuli_at(pos, i, centers, radii, bits):
+    """bits[i, s] = 1 where rollout ``i`` lies within stimulus ``s``'s radius (the reference's test, same order)."""
+    for s in range(centers.shape[0]):
+        dx = pos[i, 0] - centers[s, 0]
+        dy = pos[i, 1] - centers[s, 1]
+        d2 = dx * dx
+        d2 += dy * dy
+        bits[i, s] = 1.0 if d2 <= radii[s] * radii[s] else 0.0
+
+
+@njit(cache=True)
 def active_features(pos, bits, b, low, scale, top, offset, onehot, n_env, act):
     """Active feature indices of agent ``b`` into ``act`` (ascending); returns their number."""
     n = 0
@@ -165,12 +176,7 @@ def _evaluate(rows, env_rows, F, n_env, onehot, low, scale, top, offset, req, mo
         for s in range(S):
             c += req[i, s]
         n_req[i] = c - 0.5
-        for s in range(S):
-            dx = pos[i, 0] - centers[s, 0]
-            dy = pos[i, 1] - centers[s, 1]
-            d2 = dx * dx
-            d2 += dy * dy
-            bits[i, s] = 1.0 if d2 <= radii[s] * radii[s] else 0.0
+        _stimuli_at(pos, i, centers, radii, bits)
     live = np.arange(N)  # rollouts still running, in the reference's order
     n_live = N
     ret = np.zeros(N)
@@ -210,24 +216,9 @@ def _evaluate(rows, env_rows, F, n_env, onehot, low, scale, top, offset, req, mo
         n_keep = 0
         for j in range(n_live):
             i = live[j]
-            cx = pos[i, 0] + moves[acts[j], 0]
-            cy = pos[i, 1] + moves[acts[j], 1]
-            bumped = not ((cx >= free_lo[0]) and (cx <= free_hi[0]) and (cy >= free_lo[1]) and (cy <= free_hi[1]))
-            if not bumped:
-                pos[i, 0] = cx
-                pos[i, 1] = cy
-            present = 0.0
-            for s in range(S):
-                dx = pos[i, 0] - centers[s, 0]
-                dy = pos[i, 1] - centers[s, 1]
-                d2 = dx * dx
-                d2 += dy * dy
-                bits[i, s] = 1.0 if d2 <= radii[s] * radii[s] else 0.0
-                present += bits[i, s] * req[i, s]
-            if present >= n_req[i]:
-                ret[i] += rewards[0]
-            else:
-                ret[i] += rewards[1] if bumped else rewards[2]
+            r, reached, _ = world_step(pos, bits, i, acts[j], moves, free_lo, free_hi, centers, radii, req, n_req, rewards)
+            ret[i] += r
+            if not reached:
                 live[n_keep] = i
                 n_keep += 1
         if n_keep == 0:
