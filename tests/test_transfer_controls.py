@@ -123,3 +123,24 @@ def test_demo_runs_the_paper_and_the_working_configuration_side_by_side():
     assert all(c.strategies == ("som_advice", "fixed_source") for c in more.values())
     study = _configs(build_parser().parse_args(["study"]))
     assert list(study) == [""] and study[""].source_learner == "online" and study[""].runs == 10
+
+
+def test_source_gamma_sets_the_fqi_discount_only():
+    from evobot_sim.cli import build_parser
+    from evobot_sim.commands.demo import _configs
+    from evobot_sim.errors import InputError
+
+    both = _configs(build_parser().parse_args(["demo", "--source-gamma", "0.95"]))
+    assert both["working"].fqi.gamma == 0.95 and both["paper"].fqi.gamma == 0.9
+    assert both["paper"].qlambda.gamma == both["working"].qlambda.gamma == 0.9  # the targets keep the paper's
+    with pytest.raises(InputError, match="--source-gamma"):
+        _configs(build_parser().parse_args(["study", "--source-gamma", "0.95"]))  # online sources: refused
+
+
+def test_source_grid_crosses_fqi_discounts_but_not_online_ones():
+    from evobot_sim.studies.source_grid import SourceGridConfig, _label
+
+    cells = SourceGridConfig(learners=("online", "fqi"), representations=("tiles_gate",), seeds=(0,),
+                             fqi_gammas=(0.9, 0.95)).cells()
+    assert [(c.source_learner, c.fqi.gamma) for c in cells] == [("online", 0.9), ("fqi", 0.9), ("fqi", 0.95)]
+    assert [_label(c) for c in cells] == ["online-tiles_gate-0", "fqi-tiles_gate-0", "fqi-g0.95-tiles_gate-0"]

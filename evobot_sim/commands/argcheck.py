@@ -17,6 +17,7 @@ counts (``--runs``, ``--workers``, ``--episodes`` ...)  integer 1 .. the bound i
 ``--frames``                                           integer 0 .. 10,000
 durations (``--explore-s``, ``--run-s``, ...)           finite, > 0, at most 10**6 s
 ``--epsilon``                                          finite, 0 .. 1
+discounts (``--source-gamma``, ``--fqi-gammas``)        finite, 0 .. 0.999
 ``--thresholds`` (G_T), ``--budgets``                  finite, > 0
 GSOM ``--sigma0 --tau1 --kappa0 --tau2``                finite, > 0
 ``--ray-address``                                      ``auto``, ``host:port`` or ``ray://host:port``
@@ -101,6 +102,7 @@ RULES = {
     "epsilon": _float(0.0, 1.0),
     "thresholds": _POS, "growth_threshold": _float(0.0),
     "sigma0": _POS, "tau1": _POS, "kappa0": _POS, "tau2": _POS, "h_cutoff": _float(0.0, 0.999999),
+    "fqi_gammas": _float(0.0, 0.999), "source_gamma": _float(0.0, 0.999),
     "ray_address": _ray_address,
 }
 #: flags that name a folder to write (an existing file there is refused)

@@ -53,6 +53,9 @@ def _add_common(p) -> None:
     p.add_argument("--source-learner", choices=SOURCE_LEARNERS, default=None,
                    help="how the sources are learned from the exploration: 'online' Q(lambda) (the paper, default) "
                         "or 'fqi' (fitted Q iteration on the logged stream)")
+    p.add_argument("--source-gamma", type=float, default=None, metavar="GAMMA",
+                   help="discount of the fqi sources (default: the paper's 0.9; online sources and the targets keep "
+                        "0.9). 0.95 gives the robot the paper's 2D planning horizon in arena widths (docs/deviations.md)")
     p.add_argument("--backend", choices=("process", "ray"), default="process",
                    help="local process pool (default) or Ray (pip install -e .[ray]); same results")
     add_address_argument(p)
@@ -106,9 +109,16 @@ def _configs(args) -> dict:
         if v is not None:
             base = replace(base, **{name: tuple(v) if name == "strategies" else v})
     chosen = {k: getattr(args, k) for k in ("representation", "source_learner") if getattr(args, k) is not None}
-    if args.scale == "demo" and not chosen:
-        return {name: replace(base, **kw) for name, kw in DEMO_CONFIGS.items()}
-    return {"": replace(base, **chosen)}
+    configs = ({name: replace(base, **kw) for name, kw in DEMO_CONFIGS.items()} if args.scale == "demo" and not chosen
+               else {"": replace(base, **chosen)})
+    if getattr(args, "source_gamma", None) is not None:
+        fqi = [k for k, c in configs.items() if c.source_learner == "fqi"]
+        if not fqi:
+            from evobot_sim.errors import InputError
+
+            raise InputError("--source-gamma: sets the discount of fqi sources; add --source-learner fqi")
+        configs.update({k: replace(configs[k], fqi=replace(configs[k].fqi, gamma=args.source_gamma)) for k in fqi})
+    return configs
 
 
 def run(args) -> int:

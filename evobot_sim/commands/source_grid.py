@@ -21,6 +21,8 @@ def register(sub) -> None:
     p.add_argument("--learners", nargs="+", choices=SOURCE_LEARNERS, default=None)
     p.add_argument("--representations", nargs="+", choices=ROBOT_REPRESENTATIONS, default=None)
     p.add_argument("--explore-s", type=float, nargs="+", default=None, help="exploration lengths (default 3600)")
+    p.add_argument("--fqi-gammas", type=float, nargs="+", default=None, metavar="GAMMA",
+                   help="discounts of the fqi sources (default: the paper's 0.9; the online learner keeps 0.9)")
     p.add_argument("--seeds", type=int, default=3, help="exploration seeds 0..N-1 (default 3)")
     p.add_argument("--starts", type=int, default=40, help="start poses per source check (default 40)")
     p.add_argument("--horizon-s", type=float, default=60.0)
@@ -39,7 +41,8 @@ def run(args) -> int:
     cfg = replace(SourceGridConfig(), seeds=tuple(range(args.seeds)), starts=args.starts, horizon_s=args.horizon_s,
                   arena=args.arena,
                   **{k: tuple(v) for k, v in (("learners", args.learners), ("representations", args.representations),
-                                              ("explore_s", args.explore_s)) if v is not None})
+                                              ("explore_s", args.explore_s), ("fqi_gammas", args.fqi_gammas))
+                     if v is not None})
     s = run_source_grid(cfg, args.out, workers=args.workers, progress=not args.no_progress)
     if args.json:
         json.dump(s, sys.stdout, indent=2, default=str)
@@ -48,7 +51,7 @@ def run(args) -> int:
     print(f"source grid: {args.out}/source_grid.csv in {s['wall_time_s']} s")
     for r in s["rows"]:
         if r.get("checked", True):
-            print(f"  {r['learner']:6s} {r['representation']:10s} {r['explore_s']:6.0f} s seed {r['seed']} {r['source']}: "
+            print(f"  {r['learner']:6s} γ {r['source_gamma']:g} {r['representation']:10s} {r['explore_s']:6.0f} s seed {r['seed']} {r['source']}: "
                   f"reach {r['stored_reach']:.2f} vs {r['random_reach']:.2f} (diff {r['reach_diff']:+.2f} "
                   f"[{r['ci_lo']:+.2f}, {r['ci_hi']:+.2f}]) held {r['stored_held']:.2f} vs {r['random_held']:.2f}, "
                   f"goal steps {r['goal_steps']}")

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.batch_q import FQIConfig
 
 from evobot_sim.results import versions, write_csv, write_summary
 from evobot_sim.robot.world import resolve_layout
@@ -39,13 +40,18 @@ class SourceGridConfig:
     starts: int = 40
     horizon_s: float = 60.0
     physics: str = "fast"
+    # the discount of the fqi sources (the online learner keeps the paper's 0.9, shared with the targets)
+    fqi_gammas: tuple[float, ...] = (0.9,)
     study: RobotStudyConfig = field(default_factory=RobotStudyConfig)
 
     def cells(self) -> list[RobotStudyConfig]:
         return [dataclasses.replace(self.study, arena=self.arena, seed=s, explore_s=e, source_learner=lr,
                                     representation=rep, physics=self.physics, source_starts=self.starts,
-                                    source_horizon_s=self.horizon_s, strategies=("epsilon_greedy",))
-                for e in self.explore_s for lr in self.learners for rep in self.representations for s in self.seeds]
+                                    source_horizon_s=self.horizon_s, strategies=("epsilon_greedy",),
+                                    fqi=dataclasses.replace(self.study.fqi, gamma=g))
+                for e in self.explore_s for lr in self.learners
+                for g in (self.fqi_gammas if lr == "fqi" else (self.study.fqi.gamma,))
+                for rep in self.representations for s in self.seeds]
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -58,13 +64,23 @@ def _timed_explore(cfg: dict) -> dict:
     return out
 
 
+def _label(c: RobotStudyConfig) -> str:
+    g = f"-g{c.fqi.gamma:g}" if c.source_learner == "fqi" and c.fqi.gamma != FQIConfig().gamma else ""
+    return f"{c.source_learner}{g}-{c.representation}-{c.seed}"
+
+
+def _gamma(c: RobotStudyConfig) -> float:
+    """The sources' discount: FQI's own, or the paper's Q(lambda) one for the online learner."""
+    return c.fqi.gamma if c.source_learner == "fqi" else c.qlambda.gamma
+
+
 def run_source_grid(cfg: SourceGridConfig, out_dir, workers: int = 2, progress: bool = True) -> dict:
     out = Path(out_dir)
     layout = resolve_layout(cfg.arena)
     cells = cfg.cells()
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    explored = run_jobs([Job(_timed_explore, {"cfg": c.to_dict()}, f"{c.source_learner}-{c.representation}-{c.seed}")
+    explored = run_jobs([Job(_timed_explore, {"cfg": c.to_dict()}, _label(c))
                          for c in cells], out, workers=workers, progress=progress, desc="explorations")
     rows, summary = [], []
     for c, e in zip(cells, explored):
@@ -74,7 +90,8 @@ def run_source_grid(cfg: SourceGridConfig, out_dir, workers: int = 2, progress: 
         learn_s = float(e["fqi_seconds"]) if "fqi_seconds" in e else None
         for n, t in chk["tasks"].items():
             lo, hi = t["reach_diff_ci95_paired_bootstrap"]
-            row = {"learner": c.source_learner, "representation": c.representation, "explore_s": c.explore_s,
+            row = {"learner": c.source_learner, "source_gamma": _gamma(c), "representation": c.representation,
+                   "explore_s": c.explore_s,
                    "seed": c.seed, "source": n, "goal_steps": visits.get(n, 0),
                    "stored_reach": t["stored"]["reach_rate"], "random_reach": t["random"]["reach_rate"],
                    "reach_diff": t["reach_diff"], "ci_lo": lo, "ci_hi": hi, "beats_random": bool(lo > 0),
@@ -84,10 +101,10 @@ def run_source_grid(cfg: SourceGridConfig, out_dir, workers: int = 2, progress: 
             rows.append(list(row.values()))
         for n in names:
             if n not in chk["tasks"]:  # a combined pattern (no goal of the layout) or never checked
-                summary.append({"learner": c.source_learner, "representation": c.representation,
+                summary.append({"learner": c.source_learner, "source_gamma": _gamma(c), "representation": c.representation,
                                 "explore_s": c.explore_s, "seed": c.seed, "source": n, "goal_steps": visits[n],
                                 "checked": False})
-    header = ["learner", "representation", "explore_s", "seed", "source", "goal_steps", "stored_reach", "random_reach",
+    header = ["learner", "source_gamma", "representation", "explore_s", "seed", "source", "goal_steps", "stored_reach", "random_reach",
               "reach_diff", "ci_lo", "ci_hi", "beats_random", "stored_held", "random_held", "learn_s", "explore_wall_s"]
     write_csv(out / "source_grid.csv", header, rows)
     result = {"study": "source_grid", "config": cfg.to_dict(), "rows": summary, "versions": versions(),
