@@ -23,6 +23,8 @@ CAPTIONS = {
     "returns": "Average return per target and arm over the runs (bars: mean; whiskers: 95 % CI).",
     "curves": "Mean cumulative return over time per target and arm (shaded: spread over runs).",
     "winner_cosine": "Cosine of the SOM winner node to the target's weights over time (Algorithm 2, line 3), per arm.",
+    "return_split": ("SOM advice minus every other arm: the return difference (95 % Welch CI) and its two exact parts, "
+                     "+110 per goal and -90 per penalised step (close to a wall or held)."),
     "arena_check": "Share of collision-free poses per floor cell whose IR reading is 'close' (reward -100, actions gated).",
     "source_check": "Each source task's stored greedy policy against random weights: goal-reach rate from the same starts.",
     "ablation": "The ablation grid: SOM advice minus each control, per arena, representation and budget.",
@@ -43,7 +45,8 @@ PAPER2D_CAPTIONS = {
 FILES = {
     "summary.json": "The summary this page is built from: config, seed, versions, results, verdicts, checks.",
     "runs.csv": "One row per run, target and arm (what the results table averages).",
-    "transfer.csv": "SOM advice minus every other arm per target and measure, with its 95 % Welch CI and verdict.",
+    "transfer.csv": ("SOM advice minus every other arm per target and measure (return, goals, penalised steps), "
+                     "with its 95 % Welch CI and verdict."),
     "knowledge_base.npz": "The GSOM knowledge base the study built (load with agents.knowledge_base.KnowledgeBase.load).",
     "knowledge_base_unrelated.npz": "The unrelated-goals knowledge base of the unrelated_kb control.",
     "source_weights.npz": "The source tasks' learned weights and goal patterns (read by source-check --study-dir).",

@@ -81,8 +81,18 @@ def test_controls_are_identical_with_one_and_two_workers(tiny_runs):
     assert {a for a in arms if a.startswith("fixed_source:")} == {f"fixed_source:{n}" for n in s["source_tasks"]}
     assert (d / "w1" / "knowledge_base_unrelated.npz").is_file()
     v = s["transfer"]["differences"]["som_advice"]["T1"]
-    assert {"epsilon_greedy", "unrelated_kb"} <= set(v) and set(v["epsilon_greedy"]) == {"return", "goals"}
+    assert {"epsilon_greedy", "unrelated_kb"} <= set(v) and set(v["epsilon_greedy"]) == {"return", "goals", "penalised"}
     assert s["source_learning_s"] is not None and s["source_learning_s"] >= 0
+
+
+def test_a_return_difference_is_its_goals_and_its_penalised_steps(tiny_runs):
+    """Every run has the same number of steps, so ΔR = 110 Δgoals − 90 Δpenalised exactly (up to the rounding of the
+    two differences to 0.01): the split that tells goal knowledge from keeping off the walls."""
+    summaries, _ = tiny_runs
+    gains = summaries[1]["transfer"]["answers"]["som_advice"]["T1"]["gain_over"]
+    assert set(gains) >= {"epsilon_greedy", "unrelated_kb"}
+    for g in gains.values():
+        assert abs(g["from_goals"] + g["from_penalties"] - g["return"]) <= 110 * 0.005 + 90 * 0.005 + 1e-6
 
 
 def test_fqi_sources_learn_the_gating_from_a_short_log(tiny_runs):

@@ -20,6 +20,7 @@ import json
 import sys
 from dataclasses import replace
 
+from agents.batch_q import FQIConfig
 from agents.features import ROBOT_REPRESENTATIONS
 
 from evobot_sim.errors import InputError
@@ -45,6 +46,8 @@ def register(sub) -> None:
     p.add_argument("--source-starts", type=int, default=None)
     p.add_argument("--source-learner", choices=SOURCE_LEARNERS, default=None,
                    help="how each cell learns its sources: 'online' Q(lambda) (the paper) or 'fqi'")
+    p.add_argument("--source-gamma", type=float, default=None, metavar="GAMMA",
+                   help="discount of the fqi sources (default: the paper's 0.9; needs --source-learner fqi)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--backend", choices=("process", "ray"), default="process")
@@ -64,6 +67,10 @@ def run(args) -> int:
             "targets": args.targets, "budgets_s": args.budgets, "runs": args.runs, "explore_s": args.explore_s,
             "physics": args.physics, "source_starts": args.source_starts, "source_learner": args.source_learner}
     kw = dict(FULL) if args.full else {}
+    if args.source_gamma is not None:
+        if args.source_learner != "fqi":
+            raise InputError("--source-gamma: sets the discount of fqi sources; add --source-learner fqi")
+        kw["fqi"] = FQIConfig(gamma=args.source_gamma)
     kw.update({k: tuple(v) if isinstance(v, list) else v for k, v in over.items() if v is not None})
     try:
         cfg = replace(AblationConfig(), seed=args.seed, **kw)

@@ -186,6 +186,10 @@ def _print(out: str, name: str, summary: dict) -> None:
             ("the unrelated-knowledge control", "beats_unrelated_kb"), ("every fixed source", "beats_every_fixed_source"))
             if a.get(key) is not None]  # an arm that did not run is left out
         print(f"  SOM advice on {target}: beats {', '.join(parts) or 'no other arm ran'}")
+        g = a.get("gain_over", {}).get("epsilon_greedy")
+        if g:
+            print(f"    its return over eps-greedy, {g['return']:+.0f} = {g['from_goals']:+.0f} from goals "
+                  f"{g['from_penalties']:+.0f} from penalised steps (close to a wall or held)")
     sel = summary.get("transfer", {}).get("selection", {}).get("som_advice", {})
     for target, e in sel.items():
         if "winner_is_nearest_share" in e:

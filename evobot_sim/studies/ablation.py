@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.batch_q import FQIConfig
 from agents.features import FeatureSpec
 from agents.gsom import GSOMConfig
 from agents.knowledge_base import KnowledgeBase
@@ -70,6 +71,7 @@ class AblationConfig:
     source_horizon_s: float = 40.0
     arena_poses: int = 5000
     source_learner: str = "online"  # issue 15: "online" (the paper) or "fqi"
+    fqi: FQIConfig = field(default_factory=FQIConfig)  # the fqi learner's options (its discount: --source-gamma)
     qlambda: QLambdaConfig = field(default_factory=lambda: RobotStudyConfig().qlambda)
     gsom: GSOMConfig = field(default_factory=GSOMConfig)
 
@@ -98,7 +100,7 @@ class AblationConfig:
                                 localization=self.localization, representation=representation,
                                 source_starts=self.source_starts, source_horizon_s=self.source_horizon_s,
                                 arena_poses=self.arena_poses, source_learner=self.source_learner,
-                                qlambda=self.qlambda, gsom=self.gsom)
+                                fqi=self.fqi, qlambda=self.qlambda, gsom=self.gsom)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -163,7 +165,7 @@ def run_ablation(cfg: AblationConfig, out_dir: str | Path, workers: int = 2, pro
         _save_source_weights(cell_dir / "source_weights.npz", W, names, e["patterns"], s, fingerprint)
         if len(W):  # the cell's arms, with the controls' own knowledge bases (fixed_source, unrelated_kb)
             jobs += _target_jobs(s, cell_dir, cell_dir / "knowledge_base.npz", e, names, fingerprint)
-        res = check_sources(s, layouts[arena], W, names, workers, progress, out)
+        res = check_sources(s, layouts[arena], W, names, workers, progress, out, backend=backend)
         if res is not None:
             write_source_report(res, cell_dir)
             source[c] = {"verdict": res["verdict"], "transfer_evaluable": res["transfer_evaluable"],

@@ -35,7 +35,7 @@ Every run builds its own PyBullet world (a fresh :class:`~evobot_sim.envs.evobot
 per exploration and per target of a run, closed afterwards), so nothing carries from one
 run to the next in a worker and results do not depend on how jobs fall on workers.
 
-Jobs (exploration; then one per strategy × run) run on the cached process pool.
+Jobs (exploration; then the source check's and one per strategy × run) run on the cached process pool or Ray.
 """
 
 from __future__ import annotations
@@ -96,9 +96,11 @@ class StudyPlan:
     """One robot study on its way through the three steps (what :func:`run_robot_study` does in order).
 
     :func:`plan_study` checks every input and makes the folder; :meth:`exploration` is step 1's
-    job; :meth:`targets` builds the knowledge base from its result, runs the checks and
-    returns step 3's jobs; :meth:`finish` writes the report.  :func:`run_robot_studies` runs
-    several plans with their jobs in one pool (the demo's two configurations).
+    job; :meth:`targets` builds the knowledge base from its result and returns the source
+    check's jobs followed by step 3's (they do not depend on each other, so one pool runs
+    them, on any backend); :meth:`finish` summarises the check and writes the report.
+    :func:`run_robot_studies` runs several plans with their jobs in one pool (the demo's two
+    configurations).
     """
 
     cfg: RobotStudyConfig
@@ -109,14 +111,15 @@ class StudyPlan:
     kb_in: str | None = None
     names: list = field(default_factory=list)
     kb: KnowledgeBase | None = None
+    check: object = None  # the source check's plan (source_check.SourceCheckPlan), or None
     checks: dict = field(default_factory=dict)
     t_kb: float = 0.0
 
     def exploration(self) -> Job:
         return Job(_explore_job, {"cfg": self.cfg.to_dict()}, f"explore{':' + self.out.name if self.out.name else ''}")
 
-    def targets(self, explored: dict, workers: int, progress: bool) -> list[Job]:
-        """Step 2 (the knowledge base, saved) and the checks; step 3's jobs."""
+    def targets(self, explored: dict) -> list[Job]:
+        """Step 2 (the knowledge base, saved); the source check's jobs, then step 3's (one pool can run them all)."""
         cfg, out = self.cfg, self.out
         patterns = explored["patterns"]
         self.names = names = source_names(self.layout, patterns)
@@ -132,14 +135,20 @@ class StudyPlan:
         self.t_kb, self.kb = time.perf_counter() - t, kb
         kb.save(out / "knowledge_base.npz")
         _save_source_weights(out / "source_weights.npz", W, names, patterns, cfg, self.spec.fingerprint)
-        self.checks = _checks(cfg, out, self.layout, W, names, workers, progress)
-        return _target_jobs(cfg, out, out / "knowledge_base.npz", explored, names, self.spec.fingerprint) if len(W) else []
+        self.check = plan_checks(cfg, self.layout, W, names)
+        checks = self.check.jobs if self.check is not None else []
+        return checks + (_target_jobs(cfg, out, out / "knowledge_base.npz", explored, names, self.spec.fingerprint)
+                         if len(W) else [])
 
     def finish(self, explored: dict, jobs: list[Job], results: list[dict], wall_s: float, workers: int,
                backend: str) -> dict:
-        """Write the report and ``summary.json``; return the summary."""
+        """Write the report and ``summary.json``; return the summary (``jobs``/``results``: :meth:`targets`'s)."""
         from evobot_sim.studies import report as report_robot
 
+        n = len(self.check.jobs) if self.check is not None else 0
+        self.checks = _checks(self.cfg, self.out, self.layout,
+                              self.check.result(results[:n]) if self.check is not None else None)
+        jobs, results = jobs[n:], results[n:]
         summary = report_robot.write_report(self.cfg, self.out, self.layout, self.names, explored, self.kb, jobs, results)
         summary.update({"representation": self.cfg.representation, "n_features": self.spec.n_features,
                         "feature_fingerprint": self.spec.fingerprint, "wall_time_s": round(wall_s, 2),
@@ -172,8 +181,9 @@ def run_robot_study(cfg: RobotStudyConfig, out_dir: str | Path, workers: int = 2
     t0 = time.perf_counter()
     plan = plan_study(cfg, out_dir, kb_in)
     (explored,) = run_jobs([plan.exploration()], plan.out, workers=1, progress=progress, desc="exploration")
-    jobs = plan.targets(explored, workers, progress)
-    results = run_jobs(jobs, plan.out, workers=workers, progress=progress, desc="target runs", backend=backend)
+    jobs = plan.targets(explored)
+    results = run_jobs(jobs, plan.out, workers=workers, progress=progress, desc="source checks + target runs",
+                       backend=backend)
     return plan.finish(explored, jobs, results, time.perf_counter() - t0, workers, backend)
 
 
@@ -188,9 +198,9 @@ def run_robot_studies(plans: list[StudyPlan], folder: str | Path, workers: int =
     t0 = time.perf_counter()
     explored = run_jobs([p.exploration() for p in plans], folder, workers=workers, progress=progress,
                         desc="explorations", backend=backend)
-    jobs = [p.targets(e, workers, progress) for p, e in zip(plans, explored)]
-    flat = run_jobs([j for js in jobs for j in js], folder, workers=workers, progress=progress, desc="target runs",
-                    backend=backend)
+    jobs = [p.targets(e) for p, e in zip(plans, explored)]
+    flat = run_jobs([j for js in jobs for j in js], folder, workers=workers, progress=progress,
+                    desc="source checks + target runs", backend=backend)
     out, k = [], 0
     for p, e, js in zip(plans, explored, jobs):
         out.append((p, e, js, flat[k:k + len(js)]))
@@ -248,30 +258,38 @@ def arena_summary(chk) -> dict:
     return out
 
 
-def check_sources(cfg: RobotStudyConfig, layout, W, names, workers: int, progress: bool, folder) -> dict | None:
-    """The source-policy check of the discovered tasks that are goals of the layout (None if there is none)."""
-    from evobot_sim.studies.source_check import source_policy_check
+def plan_checks(cfg: RobotStudyConfig, layout, W, names):
+    """The source-policy check of the discovered tasks that are goals of the layout, planned (None if there is none)."""
+    from evobot_sim.studies.source_check import plan_source_check
 
     goals = {g.name for g in layout.goals}
     keep = [k for k, n in enumerate(names) if n in goals]  # a combined pattern ("S1+S2") is no goal
     if not keep:
         return None
-    return source_policy_check(W[keep], [names[k] for k in keep], arena=cfg.arena, n_starts=cfg.source_starts,
-                               horizon_s=cfg.source_horizon_s, seed=cfg.seed,
-                               env_kwargs=dict(physics=cfg.physics, control_hz=cfg.control_hz,
-                                               localization_profile=cfg.localization,
-                                               representation=cfg.representation),
-                               workers=workers, progress=progress, folder=folder)
+    return plan_source_check(W[keep], [names[k] for k in keep], arena=cfg.arena, n_starts=cfg.source_starts,
+                             horizon_s=cfg.source_horizon_s, seed=cfg.seed,
+                             env_kwargs=dict(physics=cfg.physics, control_hz=cfg.control_hz,
+                                             localization_profile=cfg.localization,
+                                             representation=cfg.representation))
 
 
-def _checks(cfg: RobotStudyConfig, out: Path, layout, W, names, workers: int, progress: bool) -> dict:
-    """Issue 8's arena check and source-policy check, written into the report folder; their summary entries."""
+def check_sources(cfg: RobotStudyConfig, layout, W, names, workers: int, progress: bool, folder,
+                  backend: str = "process") -> dict | None:
+    """:func:`plan_checks`, run (None if there is nothing to check)."""
+    plan = plan_checks(cfg, layout, W, names)
+    if plan is None:
+        return None
+    return plan.result(run_jobs(plan.jobs, folder, workers=workers, progress=progress, desc="source check",
+                                backend=backend))
+
+
+def _checks(cfg: RobotStudyConfig, out: Path, layout, src: dict | None) -> dict:
+    """Issue 8's arena check and the source-policy check's result, written into the report folder; their summary entries."""
     from evobot_sim.studies.arena_check import close_share, write_arena_report
     from evobot_sim.studies.source_check import write_source_report
 
     chk = close_share(layout, n_poses=cfg.arena_poses, seed=cfg.seed)
     write_arena_report([chk], out)
-    src = check_sources(cfg, layout, W, names, workers, progress, out)
     if src is None:
         return {"arena_check": arena_summary(chk),
                 "source_check": {"verdict": "no source task to check", "transfer_evaluable": False}}

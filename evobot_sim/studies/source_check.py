@@ -52,7 +52,7 @@ from evobot_sim.runner import Job, run_jobs
 __all__ = [
     "SourceCheckConfig",
     "lines",
-    "source_policy_check",
+    "source_policy_check", "plan_source_check", "SourceCheckPlan",
     "verdict",
     "weights_from_file",
     "wilson",
@@ -155,11 +155,13 @@ def _summary(res: dict) -> dict:
             "held_share": round(float(res["held_share"].mean()), 4)}
 
 
-def source_policy_check(weights, names, arena="evobot", n_starts: int = 20, horizon_s: float = 60.0,
-                        seed: int = 0, env_kwargs: dict | None = None, workers: int = 1,
-                        progress: bool = False, n_boot: int = 2000, mask_unsafe: bool = False,
-                        folder=None) -> dict:
-    """Frozen greedy source policies vs random weights, per source task (module docstring).
+def plan_source_check(weights, names, arena="evobot", n_starts: int = 20, horizon_s: float = 60.0,
+                      seed: int = 0, env_kwargs: dict | None = None, n_boot: int = 2000,
+                      mask_unsafe: bool = False) -> "SourceCheckPlan":
+    """Check the inputs of a source-policy check and make its jobs (one per task × policy); nothing runs.
+
+    :meth:`SourceCheckPlan.result` turns the jobs' results into :func:`source_policy_check`'s
+    dict, so a study can run these jobs in the same pool as its target runs.
 
     Parameters
     ----------
@@ -176,23 +178,14 @@ def source_policy_check(weights, names, arena="evobot", n_starts: int = 20, hori
     env_kwargs : dict, optional
         Passed to :class:`~evobot_sim.envs.evobot.EvoBotEnv` (``physics``,
         ``localization_profile``, ``control_hz``, ``representation``, ...).
-    workers : int
-        Processes for the task × policy jobs (results do not depend on it).
-    progress : bool
     n_boot : int
         Bootstrap resamples for the reach-rate difference.
     mask_unsafe : bool
         Diagnostic: both policies pick the greedy action among the safe ones (module docstring).
-    folder : path, optional
-        Cache the jobs' results in ``folder/jobs`` (resume).
 
     Returns
     -------
-    dict
-        ``config``, ``tasks`` {name: {"stored": ..., "random": ..., "reach_diff",
-        "reach_diff_ci95_paired_bootstrap", "return_diff", "return_diff_ci95_paired_bootstrap",
-        "stored_beats_random"}}, ``beating`` (names), ``transfer_evaluable``, ``verdict``,
-        ``episodes`` (rows for a CSV).
+    SourceCheckPlan
     """
     from evobot_sim.robot.world import resolve_layout
 
@@ -223,30 +216,69 @@ def source_policy_check(weights, names, arena="evobot", n_starts: int = 20, hori
                               "n_starts": int(n_starts), "horizon_steps": steps, "seed": int(seed),
                               "env_kwargs": env_kwargs, "mask_unsafe": bool(mask_unsafe)}, f"{n}:{pol}")
             for k, n in enumerate(names) for pol in POLICIES]
-    results = run_jobs(jobs, folder, workers=workers, progress=progress, desc="source check")
-    by = {(j.kwargs["task"], j.kwargs["policy"]): r for j, r in zip(jobs, results)}
-    tasks, episodes = {}, []
-    for k, n in enumerate(names):
-        s, r = by[(n, "stored")], by[(n, "random")]
-        boot = np.random.default_rng([seed, 14, k])
-        d_lo, d_hi = _bootstrap_diff(s["reached"], r["reached"], n_boot, boot)
-        g_lo, g_hi = _bootstrap_diff(s["return"], r["return"], n_boot, boot)
-        tasks[n] = {"stored": _summary(s), "random": _summary(r),
-                    "reach_diff": round(float(s["reached"].mean() - r["reached"].mean()), 4),
-                    "reach_diff_ci95_paired_bootstrap": [round(d_lo, 4), round(d_hi, 4)],
-                    "return_diff": round(float(s["return"].mean() - r["return"].mean()), 2),
-                    "return_diff_ci95_paired_bootstrap": [round(g_lo, 2), round(g_hi, 2)],
-                    "stored_beats_random": bool(d_lo > 0)}
-        for pol, res in (("stored", s), ("random", r)):
-            for i in range(len(res["reached"])):
-                episodes.append([n, pol, i, *res["start"][i].tolist(), bool(res["reached"][i]),
-                                 int(res["steps"][i]), float(res["return"][i]), float(res["close_share"][i]),
-                                 float(res["held_share"][i])])
-    beating = [n for n in names if tasks[n]["stored_beats_random"]]
-    out = {"check": "source_policy", "config": dataclasses.asdict(cfg), "horizon_steps": steps, "tasks": tasks,
-           "beating": beating, "transfer_evaluable": bool(beating), "episodes": episodes}
-    out["verdict"] = verdict(out)
-    return out
+    return SourceCheckPlan(cfg, names, steps, jobs)
+
+
+@dataclass
+class SourceCheckPlan:
+    """A source-policy check's inputs and jobs (:func:`plan_source_check`); :meth:`result` summarises them."""
+
+    cfg: SourceCheckConfig
+    names: list
+    steps: int
+    jobs: list
+
+    def result(self, results: list[dict]) -> dict:
+        """The check's dict from the jobs' results (in job order); see :func:`source_policy_check`."""
+        names, seed, n_boot, cfg, steps = self.names, self.cfg.seed, self.cfg.n_boot, self.cfg, self.steps
+        jobs = self.jobs
+        by = {(j.kwargs["task"], j.kwargs["policy"]): r for j, r in zip(jobs, results)}
+        tasks, episodes = {}, []
+        for k, n in enumerate(names):
+            s, r = by[(n, "stored")], by[(n, "random")]
+            boot = np.random.default_rng([seed, 14, k])
+            d_lo, d_hi = _bootstrap_diff(s["reached"], r["reached"], n_boot, boot)
+            g_lo, g_hi = _bootstrap_diff(s["return"], r["return"], n_boot, boot)
+            tasks[n] = {"stored": _summary(s), "random": _summary(r),
+                        "reach_diff": round(float(s["reached"].mean() - r["reached"].mean()), 4),
+                        "reach_diff_ci95_paired_bootstrap": [round(d_lo, 4), round(d_hi, 4)],
+                        "return_diff": round(float(s["return"].mean() - r["return"].mean()), 2),
+                        "return_diff_ci95_paired_bootstrap": [round(g_lo, 2), round(g_hi, 2)],
+                        "stored_beats_random": bool(d_lo > 0)}
+            for pol, res in (("stored", s), ("random", r)):
+                for i in range(len(res["reached"])):
+                    episodes.append([n, pol, i, *res["start"][i].tolist(), bool(res["reached"][i]),
+                                     int(res["steps"][i]), float(res["return"][i]), float(res["close_share"][i]),
+                                     float(res["held_share"][i])])
+        beating = [n for n in names if tasks[n]["stored_beats_random"]]
+        out = {"check": "source_policy", "config": dataclasses.asdict(cfg), "horizon_steps": steps, "tasks": tasks,
+               "beating": beating, "transfer_evaluable": bool(beating), "episodes": episodes}
+        out["verdict"] = verdict(out)
+        return out
+
+
+def source_policy_check(weights, names, arena="evobot", n_starts: int = 20, horizon_s: float = 60.0,
+                        seed: int = 0, env_kwargs: dict | None = None, workers: int = 1,
+                        progress: bool = False, n_boot: int = 2000, mask_unsafe: bool = False,
+                        folder=None, backend: str = "process") -> dict:
+    """Frozen greedy source policies vs random weights, per source task (module docstring).
+
+    :func:`plan_source_check`'s parameters, and: ``workers`` processes (results do not
+    depend on it), ``progress``, ``folder`` (cache the jobs' results in ``folder/jobs``,
+    resume) and ``backend`` (:data:`evobot_sim.runner.BACKENDS`).
+
+    Returns
+    -------
+    dict
+        ``config``, ``tasks`` {name: {"stored": ..., "random": ..., "reach_diff",
+        "reach_diff_ci95_paired_bootstrap", "return_diff", "return_diff_ci95_paired_bootstrap",
+        "stored_beats_random"}}, ``beating`` (names), ``transfer_evaluable``, ``verdict``,
+        ``episodes`` (rows for a CSV).
+    """
+    plan = plan_source_check(weights, names, arena=arena, n_starts=n_starts, horizon_s=horizon_s, seed=seed,
+                             env_kwargs=env_kwargs, n_boot=n_boot, mask_unsafe=mask_unsafe)
+    return plan.result(run_jobs(plan.jobs, folder, workers=workers, progress=progress, desc="source check",
+                                backend=backend))
 
 
 def verdict(result: dict) -> str:

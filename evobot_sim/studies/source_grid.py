@@ -25,7 +25,7 @@ from evobot_sim.robot.world import resolve_layout
 from evobot_sim.runner import Job, run_jobs
 from evobot_sim.studies.robot_config import RobotStudyConfig
 from evobot_sim.studies.robot_exploration import explore_job
-from evobot_sim.studies.robot_study import check_sources, source_names
+from evobot_sim.studies.robot_study import plan_checks, source_names
 
 __all__ = ["SourceGridConfig", "run_source_grid"]
 
@@ -82,11 +82,18 @@ def run_source_grid(cfg: SourceGridConfig, out_dir, workers: int = 2, progress: 
     t0 = time.perf_counter()
     explored = run_jobs([Job(_timed_explore, {"cfg": c.to_dict()}, _label(c))
                          for c in cells], out, workers=workers, progress=progress, desc="explorations")
+    names_of = [source_names(layout, e["patterns"]) for e in explored]
+    plans = [plan_checks(c, layout, np.asarray(e["weights"]), names) for c, e, names in zip(cells, explored, names_of)]
+    flat = run_jobs([j for p in plans if p is not None for j in p.jobs], out, workers=workers, progress=progress,
+                    desc="source checks")  # every cell's checks in one pool
+    checks, k = [], 0
+    for p in plans:
+        n = len(p.jobs) if p is not None else 0
+        checks.append(p.result(flat[k:k + n]) if p is not None else {"tasks": {}})
+        k += n
     rows, summary = [], []
-    for c, e in zip(cells, explored):
-        names = source_names(layout, e["patterns"])
+    for c, e, names, chk in zip(cells, explored, names_of, checks):
         visits = {n: int((np.asarray(e["seen_at"]).reshape(-1, 3)[:, 2] == k).sum()) for k, n in enumerate(names)}
-        chk = check_sources(c, layout, np.asarray(e["weights"]), names, workers, progress, out) or {"tasks": {}}
         learn_s = float(e["fqi_seconds"]) if "fqi_seconds" in e else None
         for n, t in chk["tasks"].items():
             lo, hi = t["reach_diff_ci95_paired_bootstrap"]

@@ -2,7 +2,7 @@
 
 For every target, SOM advice (and the TD-selected advice, where it ran) against every
 other arm of the study — ε-greedy, greedy, the unrelated-knowledge control and each
-fixed source — in return and in goals reached per run: the difference of the means with
+fixed source — in return, goals reached and penalised steps per run (:data:`MEASURES`): the difference of the means with
 its 95 % Welch interval (runs are independent).  "SOM advice transfers goal knowledge"
 needs it to beat the unrelated-knowledge control, not only ε-greedy: a knowledge base of
 goals nowhere near the target can still teach the robot to keep away from walls.
@@ -25,12 +25,24 @@ import numpy as np
 from agents.similarity import cosine_to_rows
 
 from evobot_sim import plots
+from evobot_sim.robot.gating import CLOSE_PENALTY
 from evobot_sim.results import mean_ci95, welch_ci95, write_csv
 
 __all__ = ["transfer_verdicts"]
 
 BASES = ("som_advice", "som_advice_td")
+#: per run and target: the return, the goals reached, and the penalised steps (−100: close to an obstacle or held
+#: by the gating).  Every run has the same number of steps, so a return difference is exactly
+#: 110 · Δgoals − 90 · Δpenalised: it says whether an arm gained by reaching goals or by keeping off the walls.
+MEASURES = ("return", "goals", "penalised")
 _BIN_S = 30.0
+
+
+def _measure(run: dict, measure: str, k: int) -> float:
+    if measure == "penalised":
+        r = np.asarray(run["rewards"][k])
+        return float((r == CLOSE_PENALTY).sum())
+    return float(run[measure][k])
 
 
 def _diff(a: np.ndarray, b: np.ndarray) -> dict:
@@ -62,9 +74,9 @@ def transfer_verdicts(cfg, out: Path, layout, names, explored, kb, arms, by) -> 
                 if other == base or not runs.get(other):
                     continue
                 entry = {}
-                for measure in ("return", "goals"):
-                    a = np.array([r[measure][k] for r in runs[base]], float)
-                    b = np.array([r[measure][k] for r in runs[other]], float)
+                for measure in MEASURES:
+                    a = np.array([_measure(r, measure, k) for r in runs[base]], float)
+                    b = np.array([_measure(r, measure, k) for r in runs[other]], float)
                     entry[measure] = _diff(a, b)
                     rows.append([base, other, t, measure, entry[measure]["diff"], entry[measure]["ci95"],
                                  entry[measure]["verdict"]])
@@ -72,7 +84,39 @@ def transfer_verdicts(cfg, out: Path, layout, names, explored, kb, arms, by) -> 
     write_csv(out / "transfer.csv", ["base", "other", "target", "measure", "diff_base_minus_other", "ci95", "verdict"],
               rows)
     signal = _selection_signal(cfg, out, layout, names, explored, kb, runs)
-    return {"differences": verdicts, "selection": signal, "answers": _answers(verdicts, targets)}
+    answers = _answers(verdicts, targets)
+    _plot_split(out, verdicts, answers)
+    return {"differences": verdicts, "selection": signal, "answers": answers}
+
+
+def _plot_split(out: Path, verdicts: dict, answers: dict) -> None:
+    """``return_split.png`` / ``.csv``: SOM advice minus every other arm, the return difference and its two parts."""
+    per_t = answers.get("som_advice", {})
+    targets = [t for t in per_t if per_t[t]["gain_over"]]
+    if not targets:
+        return
+    rows = []
+    fig, axes = plots.plt.subplots(1, len(targets), figsize=(3.7 * len(targets), 3.6), sharey=True, squeeze=False)
+    for ax, t in zip(axes[0], targets):
+        g, d = per_t[t]["gain_over"], verdicts["som_advice"][t]
+        others = list(g)
+        x = np.arange(len(others))
+        ax.bar(x, [g[o]["from_penalties"] for o in others], color="#1f77b4", label="from penalised steps (−90 × Δ)")
+        ax.bar(x, [g[o]["from_goals"] for o in others], color="#ff7f0e", alpha=0.8, label="from goals (+110 × Δ)")
+        ax.errorbar(x, [g[o]["return"] for o in others], yerr=[d[o]["return"]["ci95"] for o in others], fmt="k.",
+                    capsize=3, label="return difference, 95 % Welch CI")
+        ax.axhline(0, color="grey", lw=0.7)
+        ax.set_xticks(x, [o.replace("fixed_source:", "fixed ").replace("_", " ") for o in others], rotation=60,
+                      fontsize=7, ha="right")
+        ax.set_title(f"SOM advice − other arm, {t}", fontsize=9)
+        rows += [[t, o, g[o]["return"], d[o]["return"]["ci95"], g[o]["from_goals"], d[o]["goals"]["diff"],
+                  d[o]["goals"]["ci95"], g[o]["from_penalties"], d[o]["penalised"]["diff"], d[o]["penalised"]["ci95"]]
+                 for o in others]
+    axes[0, 0].set_ylabel("return over a run")
+    axes[0, -1].legend(fontsize=7)
+    plots.save(fig, out / "return_split.png")
+    write_csv(out / "return_split.csv", ["target", "other", "return_diff", "return_ci95", "from_goals", "goals_diff",
+                                         "goals_ci95", "from_penalties", "penalised_diff", "penalised_ci95"], rows)
 
 
 def _answers(verdicts: dict, targets) -> dict:
@@ -90,8 +134,15 @@ def _answers(verdicts: dict, targets) -> dict:
             fixed = [o for o in v if o.startswith("fixed_source:")]
             out[base][t] = {"beats_epsilon_greedy": beats("epsilon_greedy"), "beats_greedy": beats("greedy"),
                             "beats_unrelated_kb": beats("unrelated_kb"),
-                            "beats_every_fixed_source": (all(beats(o) for o in fixed) if fixed else None)}
+                            "beats_every_fixed_source": (all(beats(o) for o in fixed) if fixed else None),
+                            "gain_over": {o: _split(e) for o, e in v.items() if "penalised" in e}}
     return out
+
+
+def _split(e: dict) -> dict:
+    """A return difference as its two exact parts (:data:`MEASURES`): +110 per goal, −90 per penalised step."""
+    return {"return": e["return"]["diff"], "from_goals": round(110.0 * e["goals"]["diff"], 1),
+            "from_penalties": round(-90.0 * e["penalised"]["diff"], 1)}
 
 
 def _selection_signal(cfg, out: Path, layout, names, explored, kb, runs) -> dict:
