@@ -39,7 +39,9 @@ result, ``jobs/<key>.ray.json`` (node id, node IP, host, PID), outside the resul
 results stay identical to the process backend's.  A job whose worker or node dies is
 retried ``MAX_RETRIES`` times by Ray; if it still fails, or the driver loses the cluster,
 the sweep stops with one line (:class:`ClusterError`) naming the job, and what finished
-stays cached.  A job that raises (a bug) is not retried — it would fail again — and its
+stays cached.  Losing the head is noticed by a thread that probes its GCS port
+(:class:`_GCSWatch`): one line and exit status 2 within ~6 s, not Ray's own end of the
+driver a minute later.  A job that raises (a bug) is not retried — it would fail again — and its
 exception propagates as with the process backend, with a note naming the job.
 
 Progress: the job bar moves as jobs finish; the units bar (episodes) too, through a
@@ -73,6 +75,47 @@ class ClusterError(InputError):
     A subclass of :class:`~evobot_sim.errors.InputError` so that the CLI reports it in one
     line (exit status 2) instead of a traceback; finished jobs stay cached, a rerun resumes.
     """
+
+
+class _GCSWatch:
+    """Ends the driver with one line when the cluster's GCS stops answering mid-sweep.
+
+    Losing the head is fatal to a Ray driver: Ray itself ends the process about 60 s later
+    (``gcs_rpc_server_reconnect_timeout_s``) with its own log line, from C++, where Python
+    cannot catch it.  This daemon thread probes the GCS port every ``every_s`` seconds; after
+    ``misses`` failed probes in a row it writes ``evobot-sim: error: lost the Ray cluster ...``
+    (how many jobs finished, that they are cached, that a rerun resumes) and exits with
+    status 2, as :class:`ClusterError` would.  Nothing is lost: every finished job was
+    written atomically when it arrived.
+    """
+
+    def __init__(self, gcs: str, line: Callable[[], str], every_s: float = 2.0, misses: int = 3):
+        import threading
+
+        self.host, self.port = _host_port(gcs) or ("", 0)
+        self.line, self.every_s, self.misses = line, every_s, misses
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="evobot-gcs-watch", daemon=True)
+        if self.port:
+            self._thread.start()
+
+    def _run(self) -> None:
+        import sys
+
+        missed = 0
+        while not self._stop.wait(self.every_s):
+            try:
+                socket.create_connection((self.host, self.port), timeout=1.0).close()
+                missed = 0
+            except OSError:
+                missed += 1
+            if missed >= self.misses and not self._stop.is_set():
+                sys.stderr.write(f"evobot-sim: error: {self.line()}\n")
+                sys.stderr.flush()
+                os._exit(2)
+
+    def stop(self) -> None:
+        self._stop.set()
 
 
 class CodeMismatch(RuntimeError):
@@ -274,6 +317,9 @@ def run_on_ray(jobs: list, todo: list[int], workers: int, finish: Callable[[int,
         queue = list(todo)
         n_done = 0
         kept = "are cached: rerun the same command to resume" if cache is not None else "are not kept (no folder)"
+        gcs = ray.get_runtime_context().gcs_address
+        watch = _GCSWatch(gcs, lambda: f"lost the Ray cluster (its head at {gcs} stopped answering) after {n_done} of "
+                                       f"{len(todo)} job(s); finished jobs {kept}")
 
         def submit() -> None:
             i = queue.pop(0)
@@ -318,6 +364,8 @@ def run_on_ray(jobs: list, todo: list[int], workers: int, finish: Callable[[int,
         if units_bar is not None:  # every job finished: the counts still in flight to the actor are done too
             units_bar.update(units_bar.total - units_bar.n)
     finally:
+        with contextlib.suppress(NameError):
+            watch.stop()
         with contextlib.suppress(Exception):
             for ref in pending:
                 ray.cancel(ref, force=True)

@@ -239,9 +239,10 @@ def test_ray_address_in_the_environment_runs_a_robot_study_on_the_cluster(cluste
     for name in ("runs.csv", "returns.csv", "curves.csv", "clusters.csv", "winner_cosine.csv", "transfer.csv"):
         assert (out / name).read_bytes() == (ref_dir / name).read_bytes(), name  # byte-identical results
     assert job_node(out, ref[0].stem) is None  # the exploration was loaded from the cache, not resubmitted
-    # the target runs went to the cluster (the study's source check runs on the process pool: no record)
-    where = [w for w in (job_node(out, Path(n).stem) for n in sorted(got - {ref[0].name})) if w is not None]
-    assert len(where) >= 2 and {w["label"] for w in where} >= {"epsilon_greedy:0", "som_advice:0"}
+    # every job but the cached exploration went to the cluster: the source check's (in the study's pool) and the targets'
+    where = [job_node(out, Path(n).stem) for n in sorted(got - {ref[0].name})]
+    assert None not in where and len(where) >= 2
+    assert {w["label"] for w in where} >= {"epsilon_greedy:0", "som_advice:0"}
     assert {w["node_id"] for w in where} == node_ids(cluster)  # connected: both nodes, not a private Ray
 
 
@@ -266,3 +267,64 @@ def test_a_cluster_nobody_runs_is_one_line_naming_the_flag_and_writes_nothing(tm
     assert rc == 2 and "needs --backend ray" in capsys.readouterr().err
     rc = cli.main(["paper2d", "returns", "--backend", "ray", "--ray-address", "head-node", "--out", str(out)])
     assert rc == 2 and "--ray-address: must be 'auto', 'host:port' or 'ray://host:port'" in capsys.readouterr().err
+
+
+_LOSE_DRIVER = r'''
+import sys, time
+import numpy as np
+from evobot_sim.runner import Job, ray_session, run_jobs
+
+def slow(i):
+    time.sleep(1.0)
+    return {"i": np.array([i])}
+
+folder, address = sys.argv[1], sys.argv[2]
+with ray_session("ray", address, 1):
+    run_jobs([Job(slow, {"i": i}, f"slow{i}") for i in range(int(sys.argv[3]))], folder, workers=1, progress=False,
+             backend="ray")
+print("done")
+'''
+
+
+def test_losing_the_head_mid_sweep_is_one_line_and_a_rerun_resumes(ray_tmp, tmp_path, monkeypatch):
+    """The driver notices the head's GCS is gone (a thread probes its port) and stops with one line, exit 2, well
+    before Ray's own end of the driver (~60 s); the jobs that finished stay cached and a rerun on a new cluster
+    resumes without resubmitting them."""
+    monkeypatch.setenv("RAY_TMPDIR", tempfile.mkdtemp(prefix="r21l", dir="/tmp"))  # not the module cluster's record
+    out, n = tmp_path / "sweep", 40
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+
+    def driver(address):
+        return subprocess.Popen([sys.executable, "-c", _LOSE_DRIVER, str(out), address, str(n)], env=env,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+    first = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False},
+                    enable_token_auth=False)
+    try:
+        proc = driver(first.address)
+        deadline = time.monotonic() + 240
+        while len(list(out.glob("jobs/*.ray.json"))) < 2 and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert proc.poll() is None, proc.stderr.read().decode()[-2000:]  # still mid-sweep
+        t0 = time.monotonic()
+        first.head_node.kill_gcs_server()
+        rc = proc.wait(timeout=50)
+        waited = time.monotonic() - t0
+        err = proc.stderr.read().decode().strip().splitlines()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        first.shutdown()
+    assert rc == 2 and err[-1].startswith("evobot-sim: error: lost the Ray cluster (its head at "), err[-5:]
+    assert "rerun the same command to resume" in err[-1] and waited < 40  # ours, not Ray's own end after ~60 s
+    kept = {p.name: p.read_bytes() for p in out.glob("jobs/*.ray.json")}
+    assert 2 <= len(kept) < n and len(list(out.glob("jobs/*.npz"))) == len(kept)  # finished jobs, atomically kept
+    second = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False},
+                     enable_token_auth=False)
+    try:
+        proc = driver(second.address)
+        assert proc.wait(timeout=300) == 0, proc.stderr.read().decode()[-2000:]
+    finally:
+        second.shutdown()
+    assert len(list(out.glob("jobs/*.npz"))) == n
+    assert all((out / "jobs" / k).read_bytes() == v for k, v in kept.items())  # not resubmitted: same records
