@@ -31,6 +31,13 @@ G_T = 0.3 unless the map is disrupted; the rules differ only in the *next* check
 growth (new entries add (N' − N)·ē to E), so maps are identical unless that check
 crosses G_T.  The ``nodes_identical`` counts of the summary say how often they were.
 
+5. **Retentive growth** (issue 17, optional): with ``growth_rule`` ``"vigilance"`` or
+   ``"repair"`` (:mod:`agents.gsom_retentive`) steps 2 and 4 are run again, online, with that
+   rule under every new-error rule; its rows are labelled ``"<rule> <growth_rule>:<rho>"``
+   (table key ``<rep>/online/<rule>/<growth_rule>:<rho>``, long sequence ``<rule>/<growth_rule>:<rho>``)
+   and drawn dotted in panels (b)–(d).  The default ``"paper"`` adds nothing: the paper's rows
+   and files are as without the option.
+
 Outputs: ``gsom_rules.png``, ``gsom_rules.csv`` (exactly the plotted points),
 ``gsom_rules_table.csv`` (the results table) and ``gsom_rules.json`` (seed, config,
 tables, versions, wall time).  Jobs go through :func:`runner.run_jobs` (cached, 1 or 2
@@ -49,6 +56,7 @@ import numpy as np
 
 from agents.atomic_io import atomic_write_json
 from agents.gsom import GSOMConfig
+from agents.gsom_retentive import GrowthRule
 from agents.knowledge_base import KnowledgeBase
 from agents.qlearning import ParallelQLambda, QLambdaConfig
 
@@ -97,8 +105,16 @@ class GSOMRulesConfig:
     goal_radius: float = 3.0
     qlambda: QLambdaConfig = field(default_factory=lambda: QLambdaConfig(cut_traces=True))
     gsom: GSOMConfig = field(default_factory=GSOMConfig)
+    # issue 17: a growth rule (agents.gsom_retentive) stored online beside the paper's, under
+    # every new-error rule ("paper" = none: the paper's rows and numbers are the same either way)
+    growth_rule: str = "paper"
+    rho: float = 0.95
 
     def __post_init__(self) -> None:
+        try:
+            GrowthRule(self.growth_rule, self.rho)
+        except ValueError as exc:
+            raise InputError(f"gsom-rules: {exc}") from None
         if not set(self.rules) <= set(RULES) or not self.rules:
             raise InputError(f"rules must be among {RULES}, got {self.rules}")
         if not set(self.representations) <= set(REPRESENTATIONS) or not self.representations:
@@ -111,6 +127,11 @@ class GSOMRulesConfig:
                 raise InputError(f"gsom-rules: {name} must be an integer >= {low}, got {v!r}")
         if self.max_nodes < self.gsom.initial_nodes:
             raise InputError(f"gsom-rules: max_nodes {self.max_nodes} is below the initial {self.gsom.initial_nodes} nodes")
+
+    @property
+    def variants(self) -> tuple[str, ...]:
+        """Growth rules compared: ``"paper"``, then ``"<growth_rule>:<rho>"`` if a retentive rule is set."""
+        return ("paper",) + (() if self.growth_rule == "paper" else (f"{self.growth_rule}:{self.rho}",))
 
     @property
     def seed_list(self) -> list[int]:
@@ -167,8 +188,10 @@ def _digest(a: np.ndarray) -> str:
 
 
 def store_online(W: np.ndarray, n_actions: int, gsom: GSOMConfig, seed: int,
-                 full_matrix: bool = True) -> tuple[dict, KnowledgeBase]:
+                 full_matrix: bool = True, rule: GrowthRule | None = None) -> tuple[dict, KnowledgeBase]:
     """Add the rows of ``W`` one by one (Algorithm 2's last line); per-addition records and the final KB.
+
+    ``rule``: the knowledge base's growth rule (default the paper's; issue 17).
 
     Records (one entry per addition k): ``n_nodes``, ``cap_hits`` (Eq. 3 triggers blocked by
     the cap), ``growths``, ``total_error`` (Σe after the training), ``task1_cos`` (best-node
@@ -177,7 +200,7 @@ def store_online(W: np.ndarray, n_actions: int, gsom: GSOMConfig, seed: int,
     after addition k (NaN for tasks not yet stored).
     """
     K = len(W)
-    kb = KnowledgeBase(n_actions, W.shape[1] // n_actions, config=gsom, seed=seed)
+    kb = KnowledgeBase(n_actions, W.shape[1] // n_actions, config=gsom, seed=seed, rule=rule)
     rec = {k: np.zeros(K, np.int64) for k in ("n_nodes", "cap_hits", "growths")}
     rec.update({k: np.zeros(K) for k in ("total_error", "task1_cos", "mean_best_cos", "min_best_cos")})
     if full_matrix:
@@ -201,14 +224,22 @@ def store_batch(W: np.ndarray, n_actions: int, gsom: GSOMConfig, seed: int) -> t
             "best_cos": kb.quantisation_report(W).best_cosine}, kb
 
 
-def _store_job(cfg: dict, seed: int, rule: str, weights_file: str, full_matrix: bool) -> dict:
-    """Online (and batch) storage of one seed's task vectors under one rule."""
+def _store_job(cfg: dict, seed: int, rule: str, weights_file: str, full_matrix: bool, growth: str = "paper") -> dict:
+    """Online (and batch) storage of one seed's task vectors under one rule.
+
+    ``growth`` ``"<rule>:<rho>"`` (issue 17): online only, with that growth rule (the batch
+    control is the paper's single Algorithm 1 training, run once per seed by the ``"paper"`` job).
+    """
     c = GSOMRulesConfig.from_dict(cfg)
     W = _load(Path(weights_file))["weights"]
     A = KinematicWorld2D.n_actions
-    rec, kb = store_online(W, A, c.gsom_for(rule), seed, full_matrix)
+    g = None if growth == "paper" else GrowthRule(growth.split(":")[0], float(growth.split(":")[1]))
+    rec, kb = store_online(W, A, c.gsom_for(rule), seed, full_matrix, g)
     out = {f"online_{k}": v for k, v in rec.items()}
     out["online_nodes_digest"], out["online_errors_digest"] = _digest(kb.nodes), _digest(kb.errors)
+    if g is not None:
+        out["online_worst_ever"] = np.nanmin(kb.retention.matrix)  # lowest best cosine of any task after any add
+        return out
     if c.batch:
         b, kb = store_batch(W, A, c.gsom_for(rule), seed)
         out.update({f"batch_{k}": (np.asarray(v) if k == "best_cos" else int(v)) for k, v in b.items()})
@@ -243,7 +274,7 @@ def _row_summary(res: list[dict], proto: str, names: list[str], cap: int) -> dic
     return d
 
 
-def _long_summary(runs: list[dict], cfg: GSOMRulesConfig) -> dict:
+def _long_summary(runs: list[dict], cfg: GSOMRulesConfig, batch: bool | None = None) -> dict:
     """The long goal-disc sequence under one rule: does the map keep growing, is the cap hit?"""
     n = np.array([r["online_n_nodes"] for r in runs])
     g = [r["online_growths"] for r in runs]
@@ -254,7 +285,7 @@ def _long_summary(runs: list[dict], cfg: GSOMRulesConfig) -> dict:
          "last_growth_at_task": [int(np.flatnonzero(x)[-1] + 1) if x.any() else 0 for x in g]}
     for q in ("task1_cos", "mean_best_cos", "min_best_cos"):
         d[f"{q}_final_per_seed"] = [round(float(r[f"online_{q}"][-1]), 4) for r in runs]
-    if cfg.batch:
+    if cfg.batch if batch is None else batch:
         d["batch_final_nodes_per_seed"] = [int(r["batch_n_nodes"]) for r in runs]
         d["batch_cap_hits_total"] = int(sum(r["batch_cap_hits"] for r in runs))
         d["batch_mean_best_cos_per_seed"] = [round(float(np.mean(r["batch_best_cos"])), 4) for r in runs]
@@ -266,7 +297,7 @@ def _identical(a: list[dict], b: list[dict], key: str) -> int:
 
 
 # ---------------------------------------------------------------------- the figure
-def _plot(cfg, res, long_res, names):
+def _plot(cfg, res, long_res, names, var_res=None, var_long=None):
     fig, ax = plots.plt.subplots(2, 2, figsize=(10, 7.2))
     (a1, a2), (a3, a4) = ax
     rows, colours = [], {"mean": "tab:red", "zero": "tab:blue"}
@@ -304,6 +335,14 @@ def _plot(cfg, res, long_res, names):
                         ls="-" if rep == "onehot" else "--", marker="o", ms=3, label=f"{_LABEL[rep]}, {rule}")
             rows += [["b", "task1_cos", rep, rule, "online", "mean", int(k + 1), float(m[k]),
                       round(float(h[k]), 6)] for k in range(K)]
+    for (rep, rule, v), runs in (var_res or {}).items():  # issue 17: the retentive growth rule, online
+        t1 = np.array([r["online_task1_cos"] for r in runs])
+        mc = [mean_ci95(t1[:, k]) for k in range(K)]
+        m, h = np.array([q[0] for q in mc]), np.nan_to_num(np.array([q[1] for q in mc]))
+        a2.errorbar(x + (0.1 if rule == "zero" else -0.1), m, yerr=h, color=colours[rule], capsize=2, ls=":",
+                    marker="s", ms=3, label=f"{_LABEL[rep]}, {rule}, {v}")
+        rows += [["b", "task1_cos", rep, f"{rule} {v}", "online", "mean", int(k + 1), float(m[k]),
+                  round(float(h[k]), 6)] for k in range(K)]
     a2.set(xlabel="tasks stored (task1 … task5 added one by one)", ylabel="best-node cosine of task 1",
            title="(b) how well the recycled map keeps task 1 (mean ± 95% CI)")
     a2.legend(fontsize=7)
@@ -319,6 +358,15 @@ def _plot(cfg, res, long_res, names):
                 a4.plot(np.arange(1, len(y) + 1), y, color=colours[rule], ls=ls, label=f"{rule}: {q}")
                 rows += [["d", q, "onehot", rule, "online", "mean", int(k + 1), float(v), ""]
                          for k, v in enumerate(y)]
+    for (rule, v), runs in (var_long or {}).items():
+        for s, r in zip(cfg.seed_list, runs):
+            n = r["online_n_nodes"]
+            a3.plot(np.arange(1, len(n) + 1), n, color=colours[rule], lw=1, ls=":", label=f"{rule}, {v}" if s == cfg.seed else None)
+            rows += [["c", "nodes", "onehot", f"{rule} {v}", "online", s, int(k + 1), int(q), ""] for k, q in enumerate(n)]
+        for q, ls in (("task1_cos", "-."), ("min_best_cos", ":")):
+            y = np.mean([r[f"online_{q}"] for r in runs], axis=0)
+            a4.plot(np.arange(1, len(y) + 1), y, color=colours[rule], ls=ls, label=f"{rule}, {v}: {q}")
+            rows += [["d", q, "onehot", f"{rule} {v}", "online", "mean", int(k + 1), float(w), ""] for k, w in enumerate(y)]
     a3.axhline(cfg.max_nodes, color="gray", ls="--", lw=0.8)
     a3.set(xlabel="goal-disc tasks stored", ylabel="SOM nodes", yscale="log",
            title=f"(c) long sequence, {cfg.long_seeds} seeds, cap {cfg.max_nodes}")
@@ -362,7 +410,24 @@ def fig_gsom_rules(cfg: GSOMRulesConfig, out_dir: str | Path, workers: int = 2, 
                           f"{rep} {u} seed {s}") for u in cfg.rules]
             keys += [("paper", rep, s, u) for u in cfg.rules]
             i += 1
+    # issue 17: every (long / paper-task) storage again with each retentive growth rule, online only
+    vkeys = []
+    for v in cfg.variants[1:]:
+        store += [Job(_store_job, {"cfg": sd, "seed": s, "rule": u, "weights_file": f, "full_matrix": False,
+                                   "growth": v}, f"long {u} {v} seed {s}") for s, f in zip(long_seeds, files) for u in cfg.rules]
+        vkeys += [("long", None, s, u, v) for s in long_seeds for u in cfg.rules]
+        i = len(long_seeds)
+        for rep in cfg.representations:
+            for s in cfg.seed_list:
+                store += [Job(_store_job, {"cfg": sd, "seed": s, "rule": u, "weights_file": files[i], "full_matrix": True,
+                                           "growth": v}, f"{rep} {u} {v} seed {s}") for u in cfg.rules]
+                vkeys += [("paper", rep, s, u, v) for u in cfg.rules]
+                i += 1
     done = run_jobs(store, out, workers, progress, "gsom-rules: knowledge bases", backend)
+    done, vdone = done[:len(keys)], done[len(keys):]
+    var_res, var_long = {}, {}
+    for (kind, rep, s, u, v), r in zip(vkeys, vdone):
+        (var_long.setdefault((u, v), []) if kind == "long" else var_res.setdefault((rep, u, v), [])).append(r)
     res = {rep: {u: [] for u in cfg.rules} for rep in cfg.representations}
     long_res = {u: [] for u in cfg.rules}
     for (kind, rep, s, u), r in zip(keys, done):
@@ -381,6 +446,16 @@ def fig_gsom_rules(cfg: GSOMRulesConfig, out_dir: str | Path, workers: int = 2, 
                                  d["seeds_at_cap"], d["cap_hits_total"], d["seeds_with_cap_hits"],
                                  *[d["best_cos_mean"][n] for n in names], *[d["best_cos_min"][n] for n in names],
                                  d["task1_cos_final"]["mean"], d["task1_cos_final"]["min"]])
+    for (rep, u, v), runs in var_res.items():
+        d = _row_summary(runs, "online", names, cfg.max_nodes)
+        d["paper_nodes"] = PAPER_SIDE[rep] ** 2
+        d["worst_best_cos_ever_per_seed"] = [round(float(r["online_worst_ever"]), 4) for r in runs]
+        table[f"{rep}/online/{u}/{v}"] = d
+        f = d["final_nodes"]
+        tab_rows.append([rep, "online", f"{u} {v}", d["seeds"], f["mean"], f["ci95"], f["min"], f["max"], d["paper_nodes"],
+                         d["seeds_at_cap"], d["cap_hits_total"], d["seeds_with_cap_hits"],
+                         *[d["best_cos_mean"][n] for n in names], *[d["best_cos_min"][n] for n in names],
+                         d["task1_cos_final"]["mean"], d["task1_cos_final"]["min"]])
     same = {}
     if set(cfg.rules) == set(RULES):
         for rep in cfg.representations:
@@ -393,6 +468,9 @@ def fig_gsom_rules(cfg: GSOMRulesConfig, out_dir: str | Path, workers: int = 2, 
             same["long"] = {"online_nodes_identical": _identical(long_res["mean"], long_res["zero"], "online_nodes_digest"),
                             "seeds": len(long_seeds)}
     long_table = {u: _long_summary(long_res[u], cfg) for u in cfg.rules if long_res[u]}
+    for (u, v), runs in var_long.items():
+        long_table[f"{u}/{v}"] = {**_long_summary(runs, cfg, batch=False),
+                                  "worst_best_cos_ever_per_seed": [round(float(r["online_worst_ever"]), 4) for r in runs]}
 
     header = (["representation", "protocol", "rule", "seeds", "final_nodes_mean", "final_nodes_ci95", "final_nodes_min",
                "final_nodes_max", "paper_nodes", "seeds_at_cap", "cap_hits_total", "seeds_with_cap_hits"]
@@ -400,7 +478,7 @@ def fig_gsom_rules(cfg: GSOMRulesConfig, out_dir: str | Path, workers: int = 2, 
               + ["task1_cos_final_mean", "task1_cos_final_min"])
     out.mkdir(parents=True, exist_ok=True)
     write_csv(out / "gsom_rules_table.csv", header, tab_rows)
-    fig, rows = _plot(cfg, res, long_res, names)
+    fig, rows = _plot(cfg, res, long_res, names, var_res, var_long)
     summary = {"seed": cfg.seed, "seeds": cfg.seed_list, "config": cd, "tasks": names, "table": table,
                "rules_identical": same, "long_sequence": long_table,
                "wall_time_s": round(time.perf_counter() - t0, 2), "workers": workers, "backend": backend}

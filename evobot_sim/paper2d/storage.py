@@ -14,7 +14,9 @@ off-policy, from one exploration stream*:
    different workers (each chunk draws its initial weights from its own seed).
 3. For each G_T (one job each) the learned weight vectors are added to a fresh
    :class:`KnowledgeBase` in task order, ``add_chunk`` at a time (1 = one by one, the
-   online update of Section 3.1), recording the node count after every add.
+   online update of Section 3.1), recording the node count after every add.  With
+   ``growth_rule`` set (issue 17) each G_T is stored a second time with that growth rule
+   (:mod:`agents.gsom_retentive`), dashed beside the paper's line.
 
 Figure 7 (growth limits, Section 3.1.1).  e_a_max(N) = G_T (√N+1)²/(1+2√N) and its
 derivative, from :func:`agents.gsom.e_a_max` / :func:`agents.gsom.de_a_max_dN`.
@@ -30,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.gsom import GSOMConfig, de_a_max_dN, e_a_max
+from agents.gsom_retentive import GrowthRule
 from agents.knowledge_base import KnowledgeBase
 from agents.qlearning import ParallelQLambda, QLambdaConfig
 
@@ -61,6 +64,18 @@ class ScalingConfig:
     # the "span" engine (agents.gsom_span): the same maps up to rounding, ~2x faster than the
     # "coef" engine the other studies use on these 9-16-node trainings (issue 3's 5-minute target)
     gsom: GSOMConfig = field(default_factory=lambda: GSOMConfig(engine="span"))
+    # issue 17: a growth rule (agents.gsom_retentive) stored beside the paper's at every G_T
+    # ("paper" = none; the paper's lines and numbers are the same either way)
+    growth_rule: str = "paper"
+    rho: float = 0.95
+
+    def __post_init__(self) -> None:
+        GrowthRule(self.growth_rule, self.rho)  # ValueError naming the bad rule or rho
+
+    @property
+    def variants(self) -> tuple[str, ...]:
+        """Growth rules stored at every G_T: the paper's, then ``"<rule>:<rho>"`` if a retentive rule is set."""
+        return ("paper",) + (() if self.growth_rule == "paper" else (f"{self.growth_rule}:{self.rho}",))
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -113,14 +128,20 @@ def learn_from_random_stream(env: GoalNav, learner: ParallelQLambda, stream: np.
     learner.check_finite()
 
 
-def _kb_job(cfg: dict, threshold: float, weights_files: list[str], weights_keys: list[str]) -> dict:
-    """Add the learned tasks to a fresh knowledge base with G_T = ``threshold``; node count after each add."""
+def _kb_job(cfg: dict, threshold: float, weights_files: list[str], weights_keys: list[str],
+            rule: str = "paper") -> dict:
+    """Add the learned tasks to a fresh knowledge base with G_T = ``threshold``; node count after each add.
+
+    ``rule``: ``"paper"`` or ``"<rule>:<rho>"`` (issue 17, :class:`agents.gsom_retentive.GrowthRule`).
+    """
     from evobot_sim.runner import _load
 
     c = ScalingConfig.from_dict(cfg)
     W = np.concatenate([_load(Path(f))["weights"] for f in weights_files])
     A = KinematicWorld2D.n_actions
-    kb = KnowledgeBase(A, W.shape[1] // A, config=dataclasses.replace(c.gsom, growth_threshold=threshold), seed=c.seed)
+    growth = GrowthRule() if rule == "paper" else GrowthRule(rule.split(":")[0], float(rule.split(":")[1]))
+    kb = KnowledgeBase(A, W.shape[1] // A, config=dataclasses.replace(c.gsom, growth_threshold=threshold), seed=c.seed,
+                       rule=growth)
     n_tasks, n_nodes, seconds = [], [], []
     for i in range(0, len(W), c.add_chunk):
         t = time.perf_counter()
@@ -148,17 +169,21 @@ def fig_scaling(cfg: ScalingConfig, out: str | Path, workers: int = 2, backend: 
     run_jobs(learn, out, workers, progress, "scaling: learn tasks", backend)
     files = [str(out / "jobs" / f"{job_key(j)}.npz") for j in learn]
     t_learn = time.perf_counter() - t0
-    kb_jobs = [Job(_kb_job, {"cfg": cfg.to_dict(), "threshold": g, "weights_files": files,
-                             "weights_keys": [job_key(j) for j in learn]}, f"G_T={g}", units=cfg.n_tasks)
-               for g in cfg.thresholds]
+    base = {"cfg": cfg.to_dict(), "weights_files": files, "weights_keys": [job_key(j) for j in learn]}
+    runs = [(g, v) for v in cfg.variants for g in cfg.thresholds]  # the paper's lines first, as before issue 17
+    kb_jobs = [Job(_kb_job, {**base, "threshold": g, **({} if v == "paper" else {"rule": v})},
+                   f"G_T={g}" + ("" if v == "paper" else f" {v}"), units=cfg.n_tasks) for g, v in runs]
     res = run_jobs(kb_jobs, out, workers, progress, "scaling: knowledge bases", backend, unit="tasks")
     fig, (a1, a2) = plots.plt.subplots(1, 2, figsize=(9, 3.4))
     rows, final = [], {}
-    for g, r in zip(cfg.thresholds, res):
-        a1.plot(r["n_tasks"], r["n_nodes"], label=f"G_T = {g}")
-        a2.plot(r["n_tasks"], r["n_nodes"] / r["n_tasks"], label=f"G_T = {g}")
-        rows += [[g, int(t), int(n), float(n) / t] for t, n in zip(r["n_tasks"], r["n_nodes"])]
-        final[str(g)] = {"nodes": int(r["n_nodes"][-1]), "nodes_per_task": round(float(r["n_nodes"][-1] / r["n_tasks"][-1]), 4),
+    for (g, v), r in zip(runs, res):
+        lab, ls = (f"G_T = {g}", "-") if v == "paper" else (f"G_T = {g}, {v}", "--")
+        tag = () if cfg.growth_rule == "paper" else (v,)  # the default file keeps its four columns
+        a1.plot(r["n_tasks"], r["n_nodes"], ls, label=lab)
+        a2.plot(r["n_tasks"], r["n_nodes"] / r["n_tasks"], ls, label=lab)
+        rows += [[g, int(t), int(n), float(n) / t, *tag] for t, n in zip(r["n_tasks"], r["n_nodes"])]
+        final[str(g) if v == "paper" else f"{g} {v}"] = {
+                         "nodes": int(r["n_nodes"][-1]), "nodes_per_task": round(float(r["n_nodes"][-1] / r["n_tasks"][-1]), 4),
                          "kb_seconds": round(float(r["seconds"].sum()), 1),
                          "mean_best_cosine_of_stored_tasks": round(float(np.mean(r["best_cosine"])), 4),
                          "min_best_cosine_of_stored_tasks": round(float(np.min(r["best_cosine"])), 4),
@@ -174,7 +199,8 @@ def fig_scaling(cfg: ScalingConfig, out: str | Path, workers: int = 2, backend: 
         a.title.set_fontsize(9)
     summary = {"seed": cfg.seed, "config": cfg.to_dict(), "wall_time_s": round(time.perf_counter() - t0, 2),
                "learn_wall_time_s": round(t_learn, 2), "final": final}
-    return write_figure(out, "scaling", fig, ["G_T", "tasks", "nodes", "nodes_per_task"], rows, summary)
+    header = ["G_T", "tasks", "nodes", "nodes_per_task"] + ([] if cfg.growth_rule == "paper" else ["rule"])
+    return write_figure(out, "scaling", fig, header, rows, summary)
 
 
 @dataclass(frozen=True)
