@@ -11,10 +11,11 @@ scale (10 runs x 1000 episodes, 1000 tasks for the scaling figure).
   advice     fig. 3  cosine of the SOM winner and its index vs interactions
   sweep      fig. 4  every task x ε in {0.1, 0.3, 0.5, 1.0} x SOM advice, ε-greedy, greedy
   ppr        fig. 5  PPR vs SOM advice vs ε-greedy vs greedy on task 5 (library/KB from tasks 1-4)
-  scaling    fig. 6  SOM nodes needed to store many tasks, several G_T
+  scaling    fig. 6  SOM nodes needed to store many tasks, several G_T (--rule vigilance: also a retentive KB)
   growth     fig. 7  e_a_max and its derivative vs N (square growth)
   controls   issue 6: task 5 at ε = 0.3 with greedy, zero-init, unrelated-KB and never-cut-trace controls
   gsom-rules issue 6: GSOM growth with the paper's "mean" and the authors' "zero" new-error rule
+  sfql       issue 18: SFQL (successor features + GPI) vs SOM advice, ε-greedy, greedy, PPR on task 5
   regenerate-goldens   rewrite tests/golden/*.csv and print what changed
 """
 
@@ -24,6 +25,8 @@ import argparse
 import json
 import sys
 from dataclasses import replace
+
+from agents.gsom_retentive import RULES, GrowthRule
 
 from evobot_sim.errors import InputError
 from evobot_sim.ray_backend import add_address_argument
@@ -36,6 +39,7 @@ SMALL = {
     "sweep": dict(runs=3, episodes=12, max_steps=1000),
     "ppr": dict(runs=4, episodes=30, max_steps=2000),
     "controls": dict(runs=3, episodes=10, max_steps=500),
+    "sfql": dict(runs=3, episodes=10, max_steps=500),
 }
 FULL = {
     "som-map": dict(runs=1, episodes=1000),
@@ -44,16 +48,21 @@ FULL = {
     "sweep": dict(runs=10, episodes=1000),
     "ppr": dict(runs=10, episodes=1000),
     "controls": dict(runs=10, episodes=1000),
+    "sfql": dict(runs=10, episodes=1000),
 }
 #: the learning figures' strategies: the paper's two and the greedy control (issue 6)
 FIGURE_STRATEGIES = ("epsilon_greedy", "som_advice", "greedy")
+#: issue 18's strategies (evobot_sim.paper2d.sfql.SF_STRATEGIES; not imported here: the CLI starts fast)
+SF_STRATEGIES = ("sfql", "sfql_oracle_w")
 PPR_SOURCE_EPISODES = {False: 30, True: 1000}
 SCALING = {False: dict(n_tasks=40, steps=3000), True: dict(n_tasks=1000, steps=10_000)}
-FIGURES = ("som-map", "returns", "advice", "sweep", "ppr", "scaling", "growth", "controls", "gsom-rules")
+FIGURES = ("som-map", "returns", "advice", "sweep", "ppr", "scaling", "growth", "controls", "gsom-rules", "sfql")
 #: figures built on the 2D study's config (--runs/--episodes/--max-steps), and those with --order / --epsilon
-STUDY_FIGURES = ("som-map", "returns", "advice", "sweep", "ppr", "controls")
-ORDER_FIGURES = ("som-map", "returns", "advice", "sweep", "controls")
-EPSILON_FIGURES = ("som-map", "returns", "advice", "ppr", "controls")
+STUDY_FIGURES = ("som-map", "returns", "advice", "sweep", "ppr", "controls", "sfql")
+ORDER_FIGURES = ("som-map", "returns", "advice", "sweep", "controls", "sfql")
+EPSILON_FIGURES = ("som-map", "returns", "advice", "ppr", "controls", "sfql")
+#: figures that can add the SFQL strategies of issue 18 (--sfql)
+SFQL_FIGURES = ("returns", "sweep", "ppr", "controls")
 
 
 def register(sub) -> None:
@@ -88,11 +97,23 @@ def register(sub) -> None:
             f.add_argument("--features", choices=("onehot", "tabular"), default="onehot",
                            dest="feature_kind")  # not "features": argcheck's integer rule (bench qlambda) owns that
             f.add_argument("--bins", type=int, default=None, help="bins per dimension (default 100; tabular: 30)")
-        if name == "ppr":
+        if name in SFQL_FIGURES:
+            f.add_argument("--sfql", action="store_true",
+                           help="also run SFQL (successor features + GPI; w fitted, and with the true w); numpy loop only")
+        if name == "sfql":
+            f.add_argument("--sequence-episodes", type=int, default=None,
+                           help="episodes per task of the sequential setting (default: --episodes)")
+            f.add_argument("--sequence-max-steps", type=int, default=None,
+                           help="step cap of the sequential setting (default: --max-steps)")
+        if name in ("ppr", "sfql"):
             f.add_argument("--source-episodes", type=int, default=None, help="episodes per source task (default 30; --full 1000)")
         if name == "scaling":
             f.add_argument("--tasks", type=int, default=None, help="number of tasks (default 40; --full 1000)")
             f.add_argument("--thresholds", type=float, nargs="+", default=None, help="G_T values (default 0.3 0.5 0.7)")
+        if name in ("scaling", "gsom-rules"):  # issue 17: a growth rule stored beside the paper's
+            f.add_argument("--rule", choices=RULES, default="paper",
+                           help="also store with this growth rule, beside the paper's (default paper: the paper's only)")
+            f.add_argument("--rho", type=float, default=0.95, help="vigilance rho of --rule in (0, 1] (default 0.95)")
         if name == "gsom-rules":
             f.add_argument("--seeds", type=int, default=None, help="seeds of the 5-task sequence (default 3; --full 10)")
             f.add_argument("--long-seeds", type=int, default=None, help="seeds of the long sequence (default 1; --full 3)")
@@ -124,7 +145,10 @@ def _study(args):
             raise InputError(f"--epsilon must lie in [0, 1], got {args.epsilon}")
         kw["epsilon"] = args.epsilon
     if args.figure in ("returns", "sweep"):
-        kw["strategies"] = FIGURE_STRATEGIES
+        kw["strategies"] = FIGURE_STRATEGIES + (SF_STRATEGIES if getattr(args, "sfql", False) else ())
+    if kw["engine"] == "numba" and (getattr(args, "sfql", False) or args.figure == "sfql"):
+        print("note: SFQL has no compiled kernel; its jobs run the numpy loop (the others use --engine numba)",
+              file=sys.stderr)
     if args.figure == "som-map":
         kw["features"] = args.feature_kind
         kw["bins"] = args.bins or (30 if args.feature_kind == "tabular" else 100)
@@ -161,25 +185,37 @@ def _run(args) -> int:
             kw["n_tasks"] = args.tasks
         if args.thresholds:
             kw["thresholds"] = tuple(args.thresholds)
-        summary = fig_scaling(ScalingConfig(**kw), out, **common)
+        summary = fig_scaling(ScalingConfig(**kw, **_growth(args)), out, **common)
     elif fig == "ppr":
-        from evobot_sim.paper2d.ppr import PPR_STRATEGIES, PPRConfig, fig_ppr
+        from evobot_sim.paper2d.ppr import PPR_SF_STRATEGIES, PPR_STRATEGIES, PPRConfig, fig_ppr
 
-        n_src = args.source_episodes or PPR_SOURCE_EPISODES[args.full]
+        n_src = PPR_SOURCE_EPISODES[args.full] if args.source_episodes is None else args.source_episodes
         if n_src < 1:
             raise InputError(f"--source-episodes must be >= 1, got {n_src}")
-        summary = fig_ppr(PPRConfig(study=_study(args), source_episodes=n_src, strategies=PPR_STRATEGIES), out, **common)
+        strategies = PPR_SF_STRATEGIES if args.sfql else PPR_STRATEGIES
+        summary = fig_ppr(PPRConfig(study=_study(args), source_episodes=n_src, strategies=strategies), out, **common)
+    elif fig == "sfql":
+        from evobot_sim.paper2d.sfql_report import fig_sfql
+
+        n_src = PPR_SOURCE_EPISODES[args.full] if args.source_episodes is None else args.source_episodes
+        if n_src < 1:
+            raise InputError(f"--source-episodes must be >= 1, got {n_src}")
+        for flag, v in (("--sequence-episodes", args.sequence_episodes), ("--sequence-max-steps", args.sequence_max_steps)):
+            if v is not None and v < 1:
+                raise InputError(f"{flag} must be >= 1, got {v}")
+        summary = fig_sfql(_study(args), out, source_episodes=n_src, sequence_episodes=args.sequence_episodes,
+                           sequence_max_steps=args.sequence_max_steps, **common)
     elif fig == "controls":
         from evobot_sim.paper2d.controls import ControlsConfig, run_controls
 
-        summary = run_controls(ControlsConfig(study=_study(args)), out, **common)
+        summary = run_controls(ControlsConfig(study=_study(args), sfql=args.sfql), out, **common)
     elif fig == "gsom-rules":
         from evobot_sim.paper2d.gsom_rules import GSOMRulesConfig, fig_gsom_rules
 
         kw = {} if args.full else dict(seeds=3, long_seeds=1, long_tasks=20)
         kw.update({k: v for k, v in (("seeds", args.seeds), ("long_seeds", args.long_seeds),
                                      ("long_tasks", args.long_tasks), ("max_nodes", args.max_nodes)) if v is not None})
-        summary = fig_gsom_rules(GSOMRulesConfig(seed=args.seed, **kw), out, **common)  # bad values: InputError
+        summary = fig_gsom_rules(GSOMRulesConfig(seed=args.seed, **kw, **_growth(args)), out, **common)  # bad values: InputError
     else:
         from evobot_sim.paper2d import figures as figures2d
 
@@ -192,6 +228,15 @@ def _run(args) -> int:
     else:
         print(f"{fig}: {out}/{summary['files'][0]} (+ .csv, .json) in {summary['wall_time_s']} s")
     return 0
+
+
+def _growth(args) -> dict:
+    """``--rule`` / ``--rho`` as config fields (issue 17); a bad --rho is an InputError."""
+    try:
+        GrowthRule(args.rule, args.rho)
+    except ValueError as exc:
+        raise InputError(f"--rho: {exc}") from None
+    return {"growth_rule": args.rule, "rho": args.rho}
 
 
 def run_goldens(args) -> int:

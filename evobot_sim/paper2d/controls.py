@@ -53,16 +53,19 @@ from arena.layout import load_layout
 
 from evobot_sim.errors import InputError
 from evobot_sim.paper2d.figures import _LABEL, CURVE_HEADER, curve_panels
+from evobot_sim.paper2d.sfql import SF_STRATEGIES
 from evobot_sim.paper2d.study import BATCHED, STRATEGIES, Paper2DConfig, discover_tasks, merge_results, sequence_jobs
 from evobot_sim.paper2d.report import behaviour, on_step_grid, step_grid
 from evobot_sim.results import mean_ci95, paired_auc, write_csv, write_figure
 from evobot_sim.runner import run_jobs
 
-__all__ = ["ControlsConfig", "run_controls", "VARIANTS", "unrelated_kb_cosines"]
+__all__ = ["ControlsConfig", "run_controls", "VARIANTS", "SF_VARIANTS", "unrelated_kb_cosines"]
 
 #: every variant of the report, in table order (the last two: never-cut traces)
 VARIANTS = ("som_advice", "epsilon_greedy", "greedy", "som_advice_zero", "epsilon_greedy_zero",
             "som_advice_unrelated", "som_advice_never_cut", "epsilon_greedy_never_cut")
+#: issue 18's variants, after the others when ``ControlsConfig.sfql`` is set
+SF_VARIANTS = SF_STRATEGIES
 #: (variant, reference) pairs whose difference answers one control's question
 PAIRS = (("greedy", "epsilon_greedy"), ("som_advice_zero", "som_advice"), ("epsilon_greedy_zero", "epsilon_greedy"),
          ("som_advice_unrelated", "som_advice"), ("som_advice_never_cut", "som_advice"),
@@ -81,6 +84,7 @@ class ControlsConfig:
     study: Paper2DConfig = field(default_factory=lambda: Paper2DConfig(order="paper"))
     never_cut: tuple[str, ...] = ("som_advice", "epsilon_greedy")
     grid_points: int = 100
+    sfql: bool = False  # issue 18: also run the SFQL strategies (successor features + GPI)
 
     def __post_init__(self) -> None:
         if not set(self.never_cut) <= {"som_advice", "epsilon_greedy"}:
@@ -91,7 +95,8 @@ class ControlsConfig:
 
     def studies(self) -> tuple[Paper2DConfig, Paper2DConfig]:
         """The two study configs: every strategy with cut traces, and ``never_cut`` with never-cut traces."""
-        cut = dataclasses.replace(self.study, epsilons=(), strategies=STRATEGIES)
+        cut = dataclasses.replace(self.study, epsilons=(), strategies=tuple(
+            s for s in STRATEGIES if self.sfql or s not in SF_STRATEGIES))
         never = dataclasses.replace(cut, strategies=self.never_cut,
                                     qlambda=dataclasses.replace(cut.qlambda, cut_traces=False))
         return cut, never
@@ -172,9 +177,9 @@ def run_controls(cfg: ControlsConfig, out: str | Path, workers: int = 2, backend
         results[i] = r
     eps, k = cut.epsilon, names.index(cut.control_target)
     ma, mb = merge_results(cut, ja, results[:len(ja)]), merge_results(never, jb, results[len(ja):])
-    ms = {s: ma[s][eps] for s in STRATEGIES}
+    ms = {s: ma[s][eps] for s in cut.strategies}
     ms.update({f"{s}_never_cut": mb[s][eps] for s in cfg.never_cut})
-    ms = {v: ms[v] for v in VARIANTS if v in ms}
+    ms = {v: ms[v] for v in VARIANTS + SF_VARIANTS if v in ms}
 
     labels = {v: f"{_LABEL[v]}: diverged" for v, m in ms.items() if m["diverged"][k].any()}
     fig, rows = curve_panels({v: (m["evaluation"][k], m["steps"][k]) for v, m in ms.items()},

@@ -16,7 +16,8 @@ advice, the SOM "derived from the same set of policies".  Here:
 Returns are the paper's per-episode greedy evaluation, plotted against episodes and
 against environment steps (issue 6).  ``greedy`` (ε = 0, uniform initial weights) is the
 control the paper left out; the CLI adds it (``PPR_STRATEGIES``), the config's default
-keeps the paper's three.  All hyperparameters are in :class:`PPRConfig`.
+keeps the paper's three.  ``sfql``/``sfql_oracle_w`` (issue 18, :mod:`~evobot_sim.paper2d.sfql`)
+take their sources' successor features from the same ε-greedy source experience.  All hyperparameters are in :class:`PPRConfig`.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from agents.knowledge_base import KnowledgeBase
 from agents.policy_reuse import PolicyReuse
 from arena.layout import load_layout
 
+from evobot_sim.paper2d import sfql, sfql_ppr
 from evobot_sim.paper2d.world import KinematicWorld2D
 from evobot_sim.paper2d.figures import CURVE_HEADER, curve_panels
 from evobot_sim.paper2d.study import Paper2DConfig, learn_batch
@@ -40,11 +42,13 @@ from evobot_sim.paper2d.report import behaviour
 from evobot_sim.results import mean_ci95, paired_auc, write_figure
 from evobot_sim.runner import Job, run_jobs
 
-__all__ = ["PPRConfig", "fig_ppr"]
+__all__ = ["PPRConfig", "fig_ppr", "ppr_results"]
 
 PPR_PAPER = ("ppr", "som_advice", "epsilon_greedy")
 #: new strategies go at the END (rng seeds use ``PPR_STRATEGIES.index``)
 PPR_STRATEGIES = PPR_PAPER + ("greedy",)
+#: with issue 18's SFQL strategies (``--sfql``); their seeds use their index here
+PPR_SF_STRATEGIES = PPR_STRATEGIES + ("sfql", "sfql_oracle_w")
 
 
 @dataclass(frozen=True)
@@ -114,15 +118,30 @@ def _target_job(cfg: dict, library: list, strategy: str) -> dict:
     return out
 
 
+def ppr_results(p: PPRConfig, out: Path, workers: int = 2, backend: str = "process", progress: bool = True):
+    """The figure's jobs (cached): (sources result, {strategy: target result}, SF sources result or None)."""
+    load_layout(p.study.layout)
+    src = run_jobs([Job(_sources_job, {"cfg": p.to_dict()}, "sources")], out, 1, progress, "PPR sources", backend)[0]
+    library = src["weights"].tolist()  # exact floats in JSON: the job key covers the library
+    jobs = [Job(_target_job, {"cfg": p.to_dict(), "library": library, "strategy": s}, s) for s in p.strategies
+            if s not in sfql.SF_STRATEGIES]
+    sf = None
+    if set(p.strategies) & set(sfql.SF_STRATEGIES):  # issue 18: the sources' successor features, same experience
+        sf = run_jobs([Job(sfql_ppr.sources_job, {"cfg": p.to_dict()}, "SF sources")], out, 1, progress, "SF sources",
+                      backend)[0]
+        jobs += [Job(sfql_ppr.target_job, {"cfg": p.to_dict(), "theta": sf["theta"].tolist(), "w": sf["w"].tolist(),
+                                           "strategy": s, "seed_index": PPR_SF_STRATEGIES.index(s)}, s)
+                 for s in p.strategies if s in sfql.SF_STRATEGIES]
+        jobs.sort(key=lambda j: p.strategies.index(j.kwargs["strategy"]))
+    res = run_jobs(jobs, out, workers, progress, "PPR target", backend)
+    return src, dict(zip([j.kwargs["strategy"] for j in jobs], res)), sf
+
+
 def fig_ppr(p: PPRConfig, out: str | Path, workers: int = 2, backend: str = "process", progress: bool = True) -> dict:
     """Figure 5: write ``ppr.png``/``.csv``/``.json`` and return the summary."""
     t0 = time.perf_counter()
     out = Path(out)
-    load_layout(p.study.layout)
-    src = run_jobs([Job(_sources_job, {"cfg": p.to_dict()}, "sources")], out, 1, progress, "PPR sources", backend)[0]
-    library = src["weights"].tolist()  # exact floats in JSON: the job key covers the library
-    jobs = [Job(_target_job, {"cfg": p.to_dict(), "library": library, "strategy": s}, s) for s in p.strategies]
-    res = dict(zip(p.strategies, run_jobs(jobs, out, workers, progress, "PPR target", backend)))
+    src, res, _ = ppr_results(p, out, workers, backend, progress)
     c = p.study
     fig, rows = curve_panels({s: (res[s]["evaluation"], res[s]["steps"]) for s in p.strategies},
                              f"{p.target}, library/KB from {', '.join(p.sources)}; ε = {c.epsilon}, {c.runs} runs",

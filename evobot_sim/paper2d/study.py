@@ -35,6 +35,10 @@ the paper left out, appended so the first two keep their seeds and numbers):
     knowledge base built only from ``unrelated_sources`` (tasks 2 and 3): the same
     sequence restricted to those tasks, sources first, then the target; the other tasks
     are not learned (their arrays stay NaN/0).
+``sfql``, ``sfql_oracle_w``
+    issue 18's peer: successor features + GPI (Barreto et al. 2017), each run's sources
+    its own earlier tasks; w fitted online, or the true w (:mod:`evobot_sim.paper2d.sfql`;
+    always the numpy loop, whatever ``engine``).
 
 One *job* = one strategy × one ε × a chunk of runs, batched into one numpy computation;
 jobs run on a process pool (or Ray) and are cached on disk, so a killed study resumes.
@@ -56,10 +60,13 @@ from agents.episodes import learn
 from agents.exploration import EpsilonGreedy, SOMAdvice, ZeroTieSOMAdvice
 from agents.features import FeatureSpec
 from agents.gsom import GSOMConfig
+from agents.gsom_retentive import GrowthRule
 from agents.knowledge_base import KnowledgeBase
 from agents.qlearning import DivergenceError, ParallelQLambda, QLambdaConfig
 from arena.layout import load_layout
 
+from evobot_sim.paper2d import sfql
+from evobot_sim.paper2d.sfql import SF_STRATEGIES
 from evobot_sim.paper2d.world import KinematicWorld2D
 from evobot_sim.paper2d.nav import EndMask, GoalNav
 from evobot_sim.runner import Job, report_progress, run_jobs
@@ -70,7 +77,8 @@ __all__ = ["Paper2DConfig", "discover_tasks", "run_sequences", "run_paper2d", "m
 #: the paper's two strategies (the default of :class:`Paper2DConfig`)
 PAPER_STRATEGIES = ("epsilon_greedy", "som_advice")
 #: every strategy; new ones go at the END (rng seeds use ``STRATEGIES.index``)
-STRATEGIES = PAPER_STRATEGIES + ("greedy", "epsilon_greedy_zero", "som_advice_zero", "som_advice_unrelated")
+STRATEGIES = PAPER_STRATEGIES + ("greedy", "epsilon_greedy_zero", "som_advice_zero", "som_advice_unrelated",
+                                 "sfql", "sfql_oracle_w")
 #: strategies without a knowledge base: all tasks learned at once as independent agents
 BATCHED = ("epsilon_greedy", "greedy", "epsilon_greedy_zero")
 #: strategies whose learners start from zero weights
@@ -113,8 +121,13 @@ class Paper2DConfig:
     # caught per task and reported in summary.json ("diverged"), never stored.
     qlambda: QLambdaConfig = field(default_factory=lambda: QLambdaConfig(cut_traces=True))
     gsom: GSOMConfig = field(default_factory=GSOMConfig)
+    # issue 17: how the SOM strategies' knowledge base stores a task (agents.gsom_retentive);
+    # "paper" (the default) is the paper's online update, bit for bit
+    kb_rule: str = "paper"
+    kb_rho: float = 0.95
 
     def __post_init__(self) -> None:
+        GrowthRule(self.kb_rule, self.kb_rho)  # ValueError naming a bad rule or rho
         if self.order not in ("discovery", "paper"):
             raise ValueError(f"order must be 'discovery' or 'paper', got {self.order!r}")
         if not set(self.strategies) <= set(STRATEGIES):
@@ -286,6 +299,8 @@ def _sequence_job(cfg: dict, patterns: list, strategy: str, epsilon: float, runs
         for name in ("evaluation", "returns", "winner_cos"):
             out[name][ks] = np.nan
 
+    if strategy in SF_STRATEGIES:  # issue 18: successor features + GPI, its own sequential loop
+        return sfql.sequence_job(c, patterns, strategy, epsilon, out, _names_of(c, patterns), rng, eval_rng, LOGGED)
     if strategy in BATCHED:  # no knowledge base: all K tasks at once, agent (k, r)
         explore = EpsilonGreedy(0.0 if strategy == "greedy" else epsilon)
         try:
@@ -297,8 +312,8 @@ def _sequence_job(cfg: dict, patterns: list, strategy: str, epsilon: float, runs
         out["task_weights_run0"] = learner.weights(0)[::R].reshape(K, A * F).copy()
         return out
 
-    kbs = [KnowledgeBase(A, F, spec.fingerprint, c.gsom, seed=int(np.random.SeedSequence([c.seed, ec, r]).generate_state(1)[0]))
-           for r in runs]
+    kbs = [KnowledgeBase(A, F, spec.fingerprint, c.gsom, seed=int(np.random.SeedSequence([c.seed, ec, r]).generate_state(1)[0]),
+                         rule=GrowthRule(c.kb_rule, c.kb_rho)) for r in runs]
     # Before the first task the knowledge base is empty.  The authors' code advises the
     # first task from the randomly initialised 2x2 map (main_multiobj_SOM.m); so do we.
     first_maps = [_RandomMap(c.gsom.initial_nodes, A * F, np.random.default_rng([c.seed, 5, r])) for r in runs]
