@@ -52,22 +52,24 @@ entries that are not arrays or hold objects, wrong dtypes or shapes, an unknown
 ``format_version``, sizes that disagree (``side``, ``nodes``, ``n_actions·n_features``),
 non-finite or overflowing nodes, negative errors, a bad config or seed.  It also
 removes stale temporary files of that path left by killed writers
-(:func:`agents.atomic_io.remove_stale_temps`).  :func:`file_problem` and
-:func:`task_vectors` are the checks the CLI applies to its weight files.
+(:func:`agents.atomic_io.remove_stale_temps`; the file is opened by
+:func:`agents.npz_file.open_npz`).  :func:`file_problem` and :func:`task_vectors` are the
+checks the CLI applies to its weight files.
 """
 
 from __future__ import annotations
 
 import os
-import stat
 from dataclasses import asdict
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
-from .atomic_io import atomic_open, remove_stale_temps
+from .atomic_io import atomic_open
 from .gsom import GSOM, GSOMConfig, TrainLog
+from .npz_file import file_problem, open_npz
+from .npz_file import one_line as _one_line
 from .gsom_retentive import GrowthRule, repair, vigilance_add
 from .retention import RetentionRecord
 from .similarity import cosine_to_rows, row_norms
@@ -97,25 +99,6 @@ class QuantisationReport(NamedTuple):
     def to_dict(self) -> dict:
         return {"best_cosine": self.best_cosine.tolist(), "winners": self.winners.tolist(),
                 "mean_quantisation_error": self.mean_error}
-
-
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split()) or type(exc).__name__
-
-
-def file_problem(path: str | os.PathLike) -> str | None:
-    """Why ``path`` cannot be read as a regular file ("no such file", "is a folder, ..."), or None."""
-    try:
-        st = os.stat(path)
-    except (FileNotFoundError, NotADirectoryError):
-        return "no such file"
-    except (OSError, ValueError) as exc:  # a symlink loop, a name too long, no permission, a NUL byte
-        return f"cannot access: {getattr(exc, 'strerror', None) or _one_line(exc)}"
-    if stat.S_ISDIR(st.st_mode):
-        return "is a folder, not a regular file"
-    if not stat.S_ISREG(st.st_mode):
-        return "not a regular file"
-    return None
 
 
 def task_vectors(w, n_actions: int, n_features: int, what: str = "task weights") -> tuple[np.ndarray, bool]:
@@ -342,20 +325,7 @@ class KnowledgeBase:
         def fail(problem: str):
             raise KnowledgeBaseError(f"{p}: {problem}")
 
-        remove_stale_temps(p)  # best effort: what killed saves of this path left behind
-        why = file_problem(p)
-        if why:
-            fail(why)
-        try:
-            z = np.load(p, allow_pickle=False)
-        except PermissionError as exc:
-            fail(f"cannot read: {exc.strerror}")
-        except Exception as exc:  # not a zip / truncated / garbage / empty / pickled
-            fail(f"not a readable .npz knowledge base (truncated or corrupt?): {_one_line(exc)}")
-        if not isinstance(z, np.lib.npyio.NpzFile):
-            if isinstance(z, np.ndarray):
-                fail("is a plain .npy array, not a knowledge-base .npz")
-            fail(f"not a knowledge-base .npz (np.load gave a {type(z).__name__})")
+        z = open_npz(p, fail, "knowledge-base")
         d = {}
         try:
             missing = [k for k in _KEYS if k not in z.files]

@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic_io import atomic_open, remove_stale_temps
-from .knowledge_base import file_problem
+from .atomic_io import atomic_open
+from .npz_file import open_npz
 from .successor_features import SF_FORMAT_VERSION, SuccessorFeatures
 
 __all__ = ["save_successor_features", "load_successor_features", "SuccessorFeaturesError"]
@@ -61,18 +61,7 @@ def load_successor_features(path: str | os.PathLike, fingerprint: str | None = N
     def fail(problem: str):
         raise SuccessorFeaturesError(f"{p}: {problem}")
 
-    remove_stale_temps(p)
-    why = file_problem(p)
-    if why:
-        fail(why)
-    try:
-        z = np.load(p, allow_pickle=False)
-    except PermissionError as exc:
-        fail(f"cannot read: {exc.strerror}")
-    except Exception as exc:  # not a zip / truncated / garbage / empty / pickled
-        fail(f"not a readable successor-features .npz (truncated or corrupt?): {' '.join(str(exc).split())}")
-    if not isinstance(z, np.lib.npyio.NpzFile):
-        fail(f"not a successor-features .npz (np.load gave a {type(z).__name__})")
+    z = open_npz(p, fail, "successor-features")
     d = {}
     try:
         missing = [k for k in _SF_KEYS if k not in z.files]

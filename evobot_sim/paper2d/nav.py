@@ -161,3 +161,44 @@ def per_agent_epsilon(strategy, epsilons) -> ExplorationStrategy:
         raise ValueError(f"epsilons must be a 1-D array in [0, 1], got {eps}")
     strategy.epsilon = eps
     return strategy
+
+
+class BatchedEvaluation:
+    """The per-episode evaluation of ``learn``, batched: snapshot the weights, evaluate ``batch`` snapshots at once.
+
+    ``learn`` asks for an evaluation whenever agents finish an episode, usually one or two
+    at a time, while one batched rollout costs about the same whatever the number of weight
+    matrices it rolls out.  The callback snapshots the weights of the agents that just ended
+    an episode (``recorder.last``) and :meth:`flush` evaluates them ``batch`` at a time with
+    :meth:`_evaluate` (the subclass: the greedy policy, or a GPI policy), into
+    ``values[agent, episode]``.
+    """
+
+    def __init__(self, c, world, spec, targets: np.ndarray, rng, recorder: EndMask, batch: int = 128):
+        self.c, self.world, self.spec, self.targets, self.rng, self.rec = c, world, spec, targets, rng, recorder
+        self.batch = batch
+        self.values = np.full((len(targets), c.episodes), np.nan)
+        self.count = np.zeros(len(targets), np.int64)
+        self._W, self._who, self._ep = [], [], []
+
+    def __call__(self, W: np.ndarray) -> np.ndarray:
+        idx = self.rec.last
+        if len(idx) != len(W):
+            raise RuntimeError("evaluation called for other agents than those that ended an episode")
+        self._W.append(np.array(W))  # a snapshot: the learner keeps updating its weights
+        self._who.append(idx)
+        self._ep.append(self.count[idx].copy())
+        self.count[idx] += 1
+        if sum(len(w) for w in self._W) >= self.batch:
+            self.flush()
+        return np.full(len(W), np.nan)
+
+    def _evaluate(self, W: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def flush(self) -> np.ndarray:
+        if self._W:
+            W, who, ep = np.concatenate(self._W), np.concatenate(self._who), np.concatenate(self._ep)
+            self.values[who, ep] = self._evaluate(W, self.targets[who])
+            self._W, self._who, self._ep = [], [], []
+        return self.values

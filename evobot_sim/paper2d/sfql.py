@@ -36,7 +36,7 @@ from agents.exploration import EpsilonGreedy, greedy_actions
 from agents.qlearning import DivergenceError
 from agents.successor_features import RewardFeatures, SFConfig, SFQLAgent
 
-from evobot_sim.paper2d.nav import EndMask, GoalNav
+from evobot_sim.paper2d.nav import BatchedEvaluation, EndMask, GoalNav
 from evobot_sim.paper2d.world import KinematicWorld2D, _SparseLinearQ
 from evobot_sim.runner import report_progress
 
@@ -136,37 +136,18 @@ def evaluate_gpi(world: KinematicWorld2D, W: np.ndarray, spec, patterns, rng, n_
     return ret.reshape(R, n_starts).mean(axis=1)
 
 
-class GPIEvaluation:
-    """The study's batched per-episode evaluation (:class:`~evobot_sim.paper2d.study.DeferredEvaluation`), of GPI policies.
+class GPIEvaluation(BatchedEvaluation):
+    """The study's batched per-episode evaluation (:class:`~evobot_sim.paper2d.nav.BatchedEvaluation`), of GPI policies.
 
     ``learn`` calls it with the effective weights (n, J, A, F) of the agents that just ended
     an episode; snapshots are evaluated ``batch`` at a time with :func:`evaluate_gpi`.
     """
 
     def __init__(self, c, world, spec, targets, rng, recorder: EndMask, batch: int = 32):
-        self.c, self.world, self.spec, self.targets, self.rng, self.rec = c, world, spec, targets, rng, recorder
-        self.batch = batch
-        self.values = np.full((len(targets), c.episodes), np.nan)
-        self.count = np.zeros(len(targets), np.int64)
-        self._W, self._who, self._ep = [], [], []
+        super().__init__(c, world, spec, targets, rng, recorder, batch)
 
-    def __call__(self, W):
-        idx = self.rec.last
-        self._W.append(np.array(W))
-        self._who.append(idx)
-        self._ep.append(self.count[idx].copy())
-        self.count[idx] += 1
-        if sum(len(w) for w in self._W) >= self.batch:
-            self.flush()
-        return np.full(len(W), np.nan)
-
-    def flush(self):
-        if self._W:
-            W, who, ep = np.concatenate(self._W), np.concatenate(self._who), np.concatenate(self._ep)
-            self.values[who, ep] = evaluate_gpi(self.world, W, self.spec, self.targets[who], self.rng,
-                                                self.c.eval_starts, self.c.eval_horizon)
-            self._W, self._who, self._ep = [], [], []
-        return self.values
+    def _evaluate(self, W: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        return evaluate_gpi(self.world, W, self.spec, targets, self.rng, self.c.eval_starts, self.c.eval_horizon)
 
 
 def learn_target(c, world, spec, rf, targets, k_goal: int, sources, strategy: str, epsilon: float, rng, eval_rng):

@@ -68,7 +68,7 @@ from arena.layout import load_layout
 from evobot_sim.paper2d import sfql
 from evobot_sim.paper2d.sfql import SF_STRATEGIES
 from evobot_sim.paper2d.world import KinematicWorld2D
-from evobot_sim.paper2d.nav import EndMask, GoalNav
+from evobot_sim.paper2d.nav import BatchedEvaluation, EndMask, GoalNav
 from evobot_sim.runner import Job, report_progress, run_jobs
 
 __all__ = ["Paper2DConfig", "discover_tasks", "run_sequences", "run_paper2d", "merge_results", "STRATEGIES",
@@ -200,50 +200,23 @@ def eps_code(eps: float) -> int:
     return int(round(eps * 1000))
 
 
-class DeferredEvaluation:
-    """The paper's per-episode greedy evaluation, batched over many finished episodes.
+class DeferredEvaluation(BatchedEvaluation):
+    """The paper's per-episode greedy evaluation, batched over many finished episodes (:class:`BatchedEvaluation`).
 
-    ``learn`` asks for an evaluation whenever agents finish an episode, usually one or two
-    agents at a time, and one :meth:`KinematicWorld2D.evaluate_greedy` call is 100 numpy
-    steps whatever the number of weight matrices it rolls out.  So the callback only
-    snapshots the weights and evaluates ``batch`` snapshots at once: the same protocol on
-    the same weights, measured 8.9 ms per evaluation one at a time vs 2.7 ms in batches
-    of 128 (rollouts that never reach the goal; learned policies stop earlier).
+    One :meth:`KinematicWorld2D.evaluate_greedy` call is 100 numpy steps whatever the number
+    of weight matrices it rolls out: measured 8.9 ms per evaluation one at a time vs 2.7 ms
+    in batches of 128 (rollouts that never reach the goal; learned policies stop earlier).
     (The evaluation rng is then drawn in a different order than with immediate
     evaluation: same distribution, different numbers.)
     """
 
-    def __init__(self, c: Paper2DConfig, world, spec, targets: np.ndarray, rng, recorder: EndMask, batch: int = 128):
-        self.c, self.world, self.spec, self.targets, self.rng, self.rec = c, world, spec, targets, rng, recorder
-        self.batch = batch
-        self.values = np.full((len(targets), c.episodes), np.nan)
-        self.count = np.zeros(len(targets), np.int64)
-        self._W, self._who, self._ep = [], [], []
+    def _evaluate(self, W: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        evaluate = self.world.evaluate_greedy
+        if self.c.engine == "numba" and not len(self.world.box_lo):  # the same numbers, compiled
+            from evobot_sim.paper2d.world_kernel import evaluate_greedy_compiled
 
-    def __call__(self, W: np.ndarray) -> np.ndarray:
-        idx = self.rec.last
-        if len(idx) != len(W):
-            raise RuntimeError("evaluation called for other agents than those that ended an episode")
-        self._W.append(np.array(W))  # a snapshot: the learner keeps updating its weights
-        self._who.append(idx)
-        self._ep.append(self.count[idx].copy())
-        self.count[idx] += 1
-        if sum(len(w) for w in self._W) >= self.batch:
-            self.flush()
-        return np.full(len(W), np.nan)
-
-    def flush(self) -> np.ndarray:
-        if self._W:
-            W, who, ep = np.concatenate(self._W), np.concatenate(self._who), np.concatenate(self._ep)
-            evaluate = self.world.evaluate_greedy
-            if self.c.engine == "numba" and not len(self.world.box_lo):  # the same numbers, compiled
-                from evobot_sim.paper2d.world_kernel import evaluate_greedy_compiled
-
-                evaluate = functools.partial(evaluate_greedy_compiled, self.world)
-            self.values[who, ep] = evaluate(W, self.spec, self.targets[who], self.rng, self.c.eval_starts,
-                                            self.c.eval_horizon)
-            self._W, self._who, self._ep = [], [], []
-        return self.values
+            evaluate = functools.partial(evaluate_greedy_compiled, self.world)
+        return evaluate(W, self.spec, targets, self.rng, self.c.eval_starts, self.c.eval_horizon)
 
 
 def learn_batch(c: Paper2DConfig, world, spec, targets: np.ndarray, strategy, rng, eval_rng, trace: bool = False):
