@@ -317,7 +317,10 @@ def run_on_ray(jobs: list, todo: list[int], workers: int, finish: Callable[[int,
         queue = list(todo)
         n_done = 0
         kept = "are cached: rerun the same command to resume" if cache is not None else "are not kept (no folder)"
-        gcs = ray.get_runtime_context().gcs_address
+        try:
+            gcs = ray.get_runtime_context().gcs_address or ""
+        except Exception:  # e.g. Ray Client (ray://): no GCS address on the driver, so no watch
+            gcs = ""
         watch = _GCSWatch(gcs, lambda: f"lost the Ray cluster (its head at {gcs} stopped answering) after {n_done} of "
                                        f"{len(todo)} job(s); finished jobs {kept}")
 
