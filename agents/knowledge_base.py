@@ -53,7 +53,7 @@ entries that are not arrays or hold objects, wrong dtypes or shapes, an unknown
 non-finite or overflowing nodes, negative errors, a bad config or seed.  It also
 removes stale temporary files of that path left by killed writers
 (:func:`agents.atomic_io.remove_stale_temps`; the file is opened by
-:func:`agents.npz_file.open_npz`).  :func:`file_problem` and :func:`task_vectors` are the
+:func:`agents.npz_file.read_npz`).  :func:`file_problem` and :func:`task_vectors` are the
 checks the CLI applies to its weight files.
 """
 
@@ -68,7 +68,7 @@ import numpy as np
 
 from .atomic_io import atomic_open
 from .gsom import GSOM, GSOMConfig, TrainLog
-from .npz_file import file_problem, open_npz
+from .npz_file import file_problem, read_npz
 from .npz_file import one_line as _one_line
 from .gsom_retentive import GrowthRule, repair, vigilance_add
 from .retention import RetentionRecord
@@ -325,23 +325,7 @@ class KnowledgeBase:
         def fail(problem: str):
             raise KnowledgeBaseError(f"{p}: {problem}")
 
-        z = open_npz(p, fail, "knowledge-base")
-        d = {}
-        try:
-            missing = [k for k in _KEYS if k not in z.files]
-            if missing:
-                fail(f"missing key(s) {', '.join(missing)} (not a knowledge-base file?)")
-            keys = _KEYS + tuple(k for k in _KEYS_V2 if k in z.files)
-            for k in keys:
-                try:
-                    d[k] = z[k]
-                except Exception as exc:  # truncated / bad CRC / object array / absurd header (MemoryError)
-                    fail(f"entry {k!r} cannot be read (truncated or corrupt file?): {_one_line(exc)}")
-                if not isinstance(d[k], np.ndarray):
-                    fail(f"entry {k!r} is not a .npy array")
-        finally:
-            z.close()
-        return cls._from_arrays(d, fail, fingerprint)
+        return cls._from_arrays(read_npz(p, fail, "knowledge-base", _KEYS, _KEYS_V2), fail, fingerprint)
 
     @classmethod
     def _from_arrays(cls, d: dict, fail, fingerprint: str | None) -> "KnowledgeBase":

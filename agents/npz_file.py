@@ -11,13 +11,14 @@ from __future__ import annotations
 import os
 import stat
 from pathlib import Path
-from typing import Callable, NoReturn
+from collections.abc import Callable
+from typing import NoReturn
 
 import numpy as np
 
 from .atomic_io import remove_stale_temps
 
-__all__ = ["file_problem", "one_line", "open_npz"]
+__all__ = ["file_problem", "one_line", "open_npz", "read_npz"]
 
 
 def one_line(exc: BaseException) -> str:
@@ -57,3 +58,28 @@ def open_npz(path: Path, fail: Callable[[str], NoReturn], kind: str) -> np.lib.n
             fail(f"is a plain .npy array, not a {kind} .npz")
         fail(f"not a {kind} .npz (np.load gave a {type(z).__name__})")
     return z
+
+
+def read_npz(path: Path, fail: Callable[[str], NoReturn], kind: str, keys: tuple[str, ...],
+             optional: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """Every entry of ``keys`` (all required) and of ``optional`` (where present) of a ``kind`` file, as arrays.
+
+    A missing required key, an entry that cannot be read (truncated, bad CRC, an object
+    array, an absurd header) or one that is not a ``.npy`` array goes to ``fail(one line)``.
+    """
+    z = open_npz(path, fail, kind)
+    d = {}
+    try:
+        missing = [k for k in keys if k not in z.files]
+        if missing:
+            fail(f"missing key(s) {', '.join(missing)} (not a {kind} file?)")
+        for k in keys + tuple(k for k in optional if k in z.files):
+            try:
+                d[k] = z[k]
+            except Exception as exc:  # truncated / bad CRC / object array / absurd header (MemoryError)
+                fail(f"entry {k!r} cannot be read (truncated or corrupt file?): {one_line(exc)}")
+            if not isinstance(d[k], np.ndarray):
+                fail(f"entry {k!r} is not a .npy array")
+    finally:
+        z.close()
+    return d

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic_io import atomic_open
-from .npz_file import open_npz
+from .npz_file import read_npz
 from .successor_features import SF_FORMAT_VERSION, SuccessorFeatures
 
 __all__ = ["save_successor_features", "load_successor_features", "SuccessorFeaturesError"]
@@ -61,19 +61,7 @@ def load_successor_features(path: str | os.PathLike, fingerprint: str | None = N
     def fail(problem: str):
         raise SuccessorFeaturesError(f"{p}: {problem}")
 
-    z = open_npz(p, fail, "successor-features")
-    d = {}
-    try:
-        missing = [k for k in _SF_KEYS if k not in z.files]
-        if missing:
-            fail(f"missing key(s) {', '.join(missing)} (not a successor-features file?)")
-        for k in _SF_KEYS:
-            try:
-                d[k] = z[k]
-            except Exception as exc:
-                fail(f"entry {k!r} cannot be read (truncated or corrupt file?): {' '.join(str(exc).split())}")
-    finally:
-        z.close()
+    d = read_npz(p, fail, "successor-features", _SF_KEYS)
     v = d["format_version"]
     if v.shape != () or v.dtype.kind not in "iu":
         fail(f"format_version must be an integer scalar, got dtype {v.dtype} shape {v.shape}")
