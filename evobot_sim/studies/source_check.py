@@ -230,9 +230,8 @@ class SourceCheckPlan:
 
     def result(self, results: list[dict]) -> dict:
         """The check's dict from the jobs' results (in job order); see :func:`source_policy_check`."""
-        names, seed, n_boot, cfg, steps = self.names, self.cfg.seed, self.cfg.n_boot, self.cfg, self.steps
-        jobs = self.jobs
-        by = {(j.kwargs["task"], j.kwargs["policy"]): r for j, r in zip(jobs, results)}
+        names, seed, n_boot = self.names, self.cfg.seed, self.cfg.n_boot
+        by = {(j.kwargs["task"], j.kwargs["policy"]): r for j, r in zip(self.jobs, results)}
         tasks, episodes = {}, []
         for k, n in enumerate(names):
             s, r = by[(n, "stored")], by[(n, "random")]
@@ -251,7 +250,8 @@ class SourceCheckPlan:
                                      int(res["steps"][i]), float(res["return"][i]), float(res["close_share"][i]),
                                      float(res["held_share"][i])])
         beating = [n for n in names if tasks[n]["stored_beats_random"]]
-        out = {"check": "source_policy", "config": dataclasses.asdict(cfg), "horizon_steps": steps, "tasks": tasks,
+        out = {"check": "source_policy", "config": dataclasses.asdict(self.cfg), "horizon_steps": self.steps,
+               "tasks": tasks,
                "beating": beating, "transfer_evaluable": bool(beating), "episodes": episodes}
         out["verdict"] = verdict(out)
         return out
