@@ -197,3 +197,28 @@ def test_pooled_studies_give_each_study_its_own_results(study, tiles_study, tmp_
 
     for p in plans:  # the pooled jobs are cached in the pool's folder (the source checks in each study's own)
         assert (tmp_path / "jobs" / f"{job_key(p.exploration())}.npz").is_file()
+
+
+# ---------------------------------------------------------------- the knowledge base's growth rule (issue 17)
+def test_the_growth_rule_reaches_the_knowledge_base_and_the_kb_update_runs(tmp_path):
+    from agents.gsom_retentive import GrowthRule
+
+    cfg = replace(TINY, kb_rule="vigilance", kb_rho=0.9, strategies=("som_advice_kb_update",))
+    s = run_robot_study(cfg, tmp_path, workers=1, progress=False)
+    assert KnowledgeBase.load(tmp_path / "knowledge_base.npz").rule == GrowthRule("vigilance", 0.9)
+    assert RobotStudyConfig.from_dict(s["config"]) == cfg
+    for t in cfg.targets:  # every stored task (sources and the targets added so far) kept to rho after each add
+        assert s["results"][t]["som_advice_kb_update"]["kb_min_cos_after_add"] >= 0.9 - 1e-12
+    assert s["results"]["T2"]["som_advice_kb_update"]["kb_nodes"] >= s["results"]["T1"]["som_advice_kb_update"]["kb_nodes"]
+
+
+def test_a_growth_rule_that_contradicts_a_saved_knowledge_base_or_a_lone_rho_is_one_line(study, tmp_path, capsys):
+    out, _ = study  # its knowledge base stores with the paper's rule
+    args = ["--out", str(tmp_path / "o"), "--runs", "1", "--run-s", "3", "--explore-s", "3"]
+    assert main(["study", "--kb", str(out / "knowledge_base.npz"), "--kb-rule", "vigilance", *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "knowledge_base.npz" in err[0] and "'paper'" in err[0] and "'vigilance'" in err[0]
+    assert main(["study", "--kb-rho", "0.9", *args]) == 2
+    assert "--kb-rho" in capsys.readouterr().err
+    assert main(["ablation", "--kb-rule", "vigilance", "--kb-rho", "1.5", *args[:2]]) == 2
+    assert not (tmp_path / "o").exists()

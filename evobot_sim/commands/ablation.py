@@ -23,6 +23,7 @@ from dataclasses import replace
 from agents.batch_q import FQIConfig
 from agents.features import ROBOT_REPRESENTATIONS
 
+from evobot_sim.commands.demo import add_kb_rule_arguments, kb_rule_fields
 from evobot_sim.errors import InputError
 from evobot_sim.ray_backend import add_address_argument
 from evobot_sim.studies.robot_study import SOURCE_LEARNERS, STRATEGIES
@@ -48,6 +49,7 @@ def register(sub) -> None:
                    help="how each cell learns its sources: 'online' Q(lambda) (the paper) or 'fqi'")
     p.add_argument("--source-gamma", type=float, default=None, metavar="GAMMA",
                    help="discount of the fqi sources (default: the paper's 0.9; needs --source-learner fqi)")
+    add_kb_rule_arguments(p)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--backend", choices=("process", "ray"), default="process")
@@ -67,6 +69,7 @@ def run(args) -> int:
             "targets": args.targets, "budgets_s": args.budgets, "runs": args.runs, "explore_s": args.explore_s,
             "physics": args.physics, "source_starts": args.source_starts, "source_learner": args.source_learner}
     kw = dict(FULL) if args.full else {}
+    kw.update(kb_rule_fields(args))
     if args.source_gamma is not None:
         if args.source_learner != "fqi":
             raise InputError("--source-gamma: sets the discount of fqi sources; add --source-learner fqi")

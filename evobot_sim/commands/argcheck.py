@@ -103,6 +103,7 @@ RULES = {
     "thresholds": _POS, "growth_threshold": _float(0.0),
     "sigma0": _POS, "tau1": _POS, "kappa0": _POS, "tau2": _POS, "h_cutoff": _float(0.0, 0.999999),
     "fqi_gammas": _float(0.0, 0.999), "source_gamma": _float(0.0, 0.999),
+    "kb_rho": _float(0.0, 1.0, lo_open=True),
     "ray_address": _ray_address,
 }
 #: flags that name a folder to write (an existing file there is refused)

@@ -56,12 +56,35 @@ def _add_common(p) -> None:
     p.add_argument("--source-gamma", type=float, default=None, metavar="GAMMA",
                    help="discount of the fqi sources (default: the paper's 0.9; online sources and the targets keep "
                         "0.9). 0.95 gives the robot the paper's 2D planning horizon in arena widths (docs/deviations.md)")
+    add_kb_rule_arguments(p)
     p.add_argument("--backend", choices=("process", "ray"), default="process",
                    help="local process pool (default) or Ray (pip install -e .[ray]); same results")
     add_address_argument(p)
     p.add_argument("--json", action="store_true", help="print the JSON summary on stdout")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=run)
+
+
+def add_kb_rule_arguments(p) -> None:
+    """``--kb-rule`` / ``--kb-rho``: how the study's knowledge base stores tasks (issue 17)."""
+    from agents.gsom_retentive import RULES
+
+    p.add_argument("--kb-rule", choices=RULES, default=None,
+                   help="growth rule of the knowledge base: 'paper' (default: the paper's online update) or a "
+                        "retentive rule ('vigilance', 'repair') that keeps every stored task >= --kb-rho; it acts "
+                        "where the KB receives tasks after its build (som_advice_kb_update, a growing --kb)")
+    p.add_argument("--kb-rho", type=float, default=None, metavar="RHO",
+                   help="vigilance of a retentive --kb-rule, in (0, 1] (default 0.95)")
+
+
+def kb_rule_fields(args) -> dict:
+    """The RobotStudyConfig fields ``--kb-rule`` / ``--kb-rho`` set (none when neither is given)."""
+    if getattr(args, "kb_rho", None) is not None and getattr(args, "kb_rule", None) in (None, "paper"):
+        from evobot_sim.errors import InputError
+
+        raise InputError("--kb-rho: is the vigilance of a retentive rule; add --kb-rule vigilance or repair")
+    return {k: v for k, v in (("kb_rule", getattr(args, "kb_rule", None)), ("kb_rho", getattr(args, "kb_rho", None)))
+            if v is not None}
 
 
 def _add_strategies(p, default) -> None:
@@ -101,7 +124,7 @@ def _configs(args) -> dict:
     from evobot_sim.studies.robot_study import RobotStudyConfig
 
     base = replace(RobotStudyConfig(), seed=args.seed, epsilon=args.epsilon, arena=args.arena,
-                   localization=args.localization)
+                   localization=args.localization, **kb_rule_fields(args))
     if not args.full:
         base = replace(base, strategies=DEMO_STRATEGIES, **DEMO)
     for name in ("explore_s", "runs", "run_s", "physics", "strategies"):

@@ -74,6 +74,8 @@ class AblationConfig:
     fqi: FQIConfig = field(default_factory=FQIConfig)  # the fqi learner's options (its discount: --source-gamma)
     qlambda: QLambdaConfig = field(default_factory=lambda: RobotStudyConfig().qlambda)
     gsom: GSOMConfig = field(default_factory=GSOMConfig)
+    kb_rule: str = "paper"  # issue 17: the knowledge base's growth rule (RobotStudyConfig.kb_rule)
+    kb_rho: float = 0.95
 
     def __post_init__(self) -> None:
         b = tuple(float(x) for x in self.budgets_s)
@@ -100,7 +102,8 @@ class AblationConfig:
                                 localization=self.localization, representation=representation,
                                 source_starts=self.source_starts, source_horizon_s=self.source_horizon_s,
                                 arena_poses=self.arena_poses, source_learner=self.source_learner,
-                                fqi=self.fqi, qlambda=self.qlambda, gsom=self.gsom)
+                                fqi=self.fqi, qlambda=self.qlambda, gsom=self.gsom, kb_rule=self.kb_rule,
+                                kb_rho=self.kb_rho)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

@@ -94,7 +94,11 @@ def write_report(cfg, out: Path, layout, names, explored, kb, jobs, results) -> 
                            "advice_share": round(float(np.mean([res["advice_share"][k] for res in runs])), 4) if runs else None,
                            # over advised steps: the advice differed from the agent's own greedy action (issue 6)
                            "advice_differs_share": _mean_or_none([_get(res, "advice_differs_share", k) for res in runs]),
-                           "steps_per_run": _mean_or_none([_get(res, "steps", k) for res in runs], 1)}
+                           "steps_per_run": _mean_or_none([_get(res, "steps", k) for res in runs], 1),
+                           # som_advice_kb_update (issue 17): knowledge-base nodes when the target starts, and the
+                           # worst stored task's best cosine after the target joined the knowledge base
+                           "kb_nodes": _mean_or_none([_get(res, "kb_nodes", k) for res in runs], 2),
+                           "kb_min_cos_after_add": _mean_or_none([_get(res, "kb_min_cos", k) for res in runs])}
     write_csv(out / "runs.csv", ["strategy", "run", "target", "return", "goals_reached", "advice_share", "mean_winner_cosine",
                             "advice_differs_share", "steps"], rows)
 

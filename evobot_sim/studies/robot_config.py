@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from agents.batch_q import FQIConfig
 from agents.features import ROBOT_REPRESENTATIONS
 from agents.gsom import GSOMConfig
+from agents.gsom_retentive import GrowthRule
 from agents.qlearning import QLambdaConfig
 
 __all__ = ["ADVISED", "DEFAULT_STRATEGIES", "RobotStudyConfig", "SOURCE_LEARNERS", "STRATEGIES", "ZERO_INIT", "make_env"]
@@ -62,6 +63,11 @@ class RobotStudyConfig:
     # the unrelated_kb control (as many as the layout has stimuli; learned only when that strategy runs)
     source_learner: str = "online"
     fqi: FQIConfig = field(default_factory=FQIConfig)
+    # issue 17: how the knowledge base stores tasks (agents/gsom_retentive.py): the paper's online update
+    # ("paper", the default) or a retentive rule ("vigilance", "repair") keeping every stored task >= kb_rho;
+    # it matters where the KB receives tasks after the build (som_advice_kb_update, a --kb that grows)
+    kb_rule: str = "paper"
+    kb_rho: float = 0.95
 
     def __post_init__(self) -> None:
         if self.representation not in ROBOT_REPRESENTATIONS:
@@ -71,6 +77,12 @@ class RobotStudyConfig:
             raise ValueError(f"unknown strategies {bad} (known: {', '.join(STRATEGIES)})")
         if self.source_learner not in SOURCE_LEARNERS:
             raise ValueError(f"source_learner must be one of {SOURCE_LEARNERS}, got {self.source_learner!r}")
+        self.growth_rule  # a bad kb_rule or kb_rho: ValueError naming it
+
+    @property
+    def growth_rule(self) -> GrowthRule:
+        """The knowledge base's growth rule (issue 17)."""
+        return GrowthRule(self.kb_rule, self.kb_rho)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

@@ -48,6 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.features import ROBOT_REPRESENTATIONS, FeatureSpec
+from agents.gsom_retentive import GrowthRule
 from agents.knowledge_base import KnowledgeBase
 from agents.retention import retention_summary
 
@@ -125,7 +126,7 @@ class StudyPlan:
         self.names = names = source_names(self.layout, patterns)
         W = explored["weights"]
         kb = self.base if self.base is not None else KnowledgeBase(N_ACTIONS, self.spec.n_features, self.spec.fingerprint,
-                                                                  cfg.gsom, seed=cfg.seed)
+                                                                  cfg.gsom, seed=cfg.seed, rule=cfg.growth_rule)
         t = time.perf_counter()
         if len(W) and kb.is_empty:
             kb.build(W)  # Algorithm 1 on the source tasks' weights
@@ -170,6 +171,12 @@ def plan_study(cfg: RobotStudyConfig, out_dir: str | Path, kb_in: str | Path | N
     n_env = len(layout.stimuli)
     spec = FeatureSpec.robot(cfg.representation, size=layout.width, n_env=n_env)  # = the env's feature_spec
     base = _load_kb_in(kb_in, cfg.representation, layout.width, n_env) if kb_in is not None else None  # ... a bad KB
+    if base is not None and cfg.growth_rule != GrowthRule() and base.rule != cfg.growth_rule:
+        from agents.knowledge_base import KnowledgeBaseError
+
+        raise KnowledgeBaseError(f"{kb_in}: stores tasks with growth rule {base.rule.rule!r} (rho {base.rule.rho:g}), "
+                                 f"not the {cfg.kb_rule!r} (rho {cfg.kb_rho:g}) asked for: a saved knowledge base keeps "
+                                 "its rule")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)  # only once every input is known to be good
     return StudyPlan(cfg, out, layout, spec, base, None if kb_in is None else str(kb_in))
@@ -219,7 +226,8 @@ def _target_jobs(cfg: RobotStudyConfig, out: Path, kb_path: Path, explored: dict
         kbs["fixed_source"] = out / "source_weights.npz"
     if "unrelated_kb" in cfg.strategies:
         W_u = explored["weights_unrelated"]
-        kb_u = KnowledgeBase(N_ACTIONS, W_u.shape[1] // N_ACTIONS, fingerprint, cfg.gsom, seed=cfg.seed)
+        kb_u = KnowledgeBase(N_ACTIONS, W_u.shape[1] // N_ACTIONS, fingerprint, cfg.gsom, seed=cfg.seed,
+                             rule=cfg.growth_rule)
         kb_u.build(W_u)
         kbs["unrelated_kb"] = out / "knowledge_base_unrelated.npz"
         kb_u.save(kbs["unrelated_kb"])

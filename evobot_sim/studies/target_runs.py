@@ -69,7 +69,8 @@ def target_job(cfg: dict, strategy: str, run: int, kb_path: str, kb_sha: str, so
            "advice_share": np.zeros(T), "winner_cos": np.full(T, np.nan),
            "advice_differs_share": np.full(T, np.nan), "steps": np.zeros(T, np.int64),
            "curve": np.full((T, n), np.nan), "rewards": np.full((T, n), np.nan),
-           "kb_nodes": np.zeros(T, np.int64)}
+           "kb_nodes": np.zeros(T, np.int64),
+           "kb_min_cos": np.full(T, np.nan)}  # som_advice_kb_update: worst stored task's best cosine after the add
     if strategy in ADVISED:
         out["trace_winner"], out["trace_cos"] = np.full((T, n), -1, np.int64), np.full((T, n), np.nan)
     qcfg = dataclasses.replace(c.qlambda, init="zeros") if strategy in ZERO_INIT else c.qlambda
@@ -104,6 +105,8 @@ def target_job(cfg: dict, strategy: str, run: int, kb_path: str, kb_sha: str, so
         out["kb_nodes"][k] = kb.n_nodes
         if strategy == "som_advice_kb_update":
             kb.add_task(learner.weights(0)[0])
+            if getattr(kb, "retention", None) is not None:  # issue 17: does the growth rule keep every stored task?
+                out["kb_min_cos"][k] = float(kb.retention.matrix[:, -1].min())
         if k == 0 and run == 0:
             out["weights_T1_run0"] = learner.weights(0)[0]
     return out
