@@ -38,9 +38,9 @@ crosses G_T.  The ``nodes_identical`` counts of the summary say how often they w
    and drawn dotted in panels (b)–(d).  The default ``"paper"`` adds nothing: the paper's rows
    and files are as without the option.
 
-Outputs: ``gsom_rules.png``, ``gsom_rules.csv`` (exactly the plotted points),
-``gsom_rules_table.csv`` (the results table) and ``gsom_rules.json`` (seed, config,
-tables, versions, wall time).  Jobs go through :func:`runner.run_jobs` (cached, 1 or 2
+Tables and figure: :mod:`evobot_sim.paper2d.gsom_rules_report`.  Outputs: ``gsom_rules.png``,
+``gsom_rules.csv`` (exactly the plotted points), ``gsom_rules_table.csv`` (the results
+table) and ``gsom_rules.json`` (seed, config, tables, versions, wall time).  Jobs go through :func:`runner.run_jobs` (cached, 1 or 2
 workers give identical results).
 """
 
@@ -60,12 +60,12 @@ from agents.gsom_retentive import GrowthRule
 from agents.knowledge_base import KnowledgeBase
 from agents.qlearning import ParallelQLambda, QLambdaConfig
 
-from evobot_sim import plots
 from evobot_sim.errors import InputError
+from evobot_sim.paper2d.gsom_rules_report import PAPER_SIDE, identical, long_summary, plot, row_summary
 from evobot_sim.paper2d.world import KinematicWorld2D
 from evobot_sim.paper2d.nav import GoalNav
 from evobot_sim.paper2d.study import Paper2DConfig
-from evobot_sim.results import mean_ci95, write_csv, write_figure
+from evobot_sim.results import write_csv, write_figure
 from evobot_sim.runner import Job, _load, job_key, run_jobs
 from evobot_sim.paper2d.storage import ScalingConfig, learn_from_random_stream
 from evobot_sim.paper2d.storage import _learn_job as _learn_discs_job
@@ -74,8 +74,6 @@ __all__ = ["PAPER_SIDE", "GSOMRulesConfig", "fig_gsom_rules", "learn_paper_tasks
 
 RULES = ("mean", "zero")
 REPRESENTATIONS = ("onehot", "tabular")
-PAPER_SIDE = {"onehot": 8, "tabular": 5}  # Fig. 1 of the paper: 8x8 linear FA, 5x5 tabular
-_LABEL = {"onehot": "linear", "tabular": "tabular"}
 _LEARN_FIELDS = ("layout", "bins_onehot", "bins_tabular", "steps", "restart_every", "qlambda")
 _STORE_FIELDS = ("max_nodes", "batch", "gsom")
 
@@ -247,140 +245,6 @@ def _store_job(cfg: dict, seed: int, rule: str, weights_file: str, full_matrix: 
     return out
 
 
-# ---------------------------------------------------------------------- summary
-def _stats(x) -> dict:
-    x = np.asarray(x, float)
-    m, h = mean_ci95(x)
-    return {"mean": round(m, 4), "ci95": None if not np.isfinite(h) else round(h, 4),
-            "min": round(float(x.min()), 4), "max": round(float(x.max()), 4)}
-
-
-def _row_summary(res: list[dict], proto: str, names: list[str], cap: int) -> dict:
-    nodes = [r[f"{proto}_n_nodes"][-1] if proto == "online" else r[f"{proto}_n_nodes"] for r in res]
-    best = np.array([r[f"{proto}_best_cos"][-1] if proto == "online" else r[f"{proto}_best_cos"] for r in res])
-    hits = [int(np.sum(r[f"{proto}_cap_hits"])) for r in res]
-    d = {"seeds": len(res), "final_nodes": _stats(nodes), "final_nodes_per_seed": [int(n) for n in nodes],
-         "seeds_at_cap": int(sum(n >= cap for n in nodes)), "cap_hits_total": int(sum(hits)),
-         "seeds_with_cap_hits": int(sum(h > 0 for h in hits)),
-         "best_cos_mean": dict(zip(names, np.round(best.mean(axis=0), 4).tolist())),
-         "best_cos_min": dict(zip(names, np.round(best.min(axis=0), 4).tolist())),
-         "task1_cos_final": _stats(best[:, 0])}
-    if proto == "online":
-        t1 = np.array([r["online_task1_cos"] for r in res])
-        d["task1_cos_after_each_addition_mean"] = np.round(t1.mean(axis=0), 4).tolist()
-        d["nodes_after_each_addition_mean"] = np.round(np.mean([r["online_n_nodes"] for r in res], axis=0), 2).tolist()
-        m = np.mean([r["online_best_cos"] for r in res], axis=0)  # (addition, task), NaN = not stored yet
-        d["best_cos_after_each_addition_mean"] = [[None if np.isnan(v) else round(float(v), 4) for v in row] for row in m]
-    return d
-
-
-def _long_summary(runs: list[dict], cfg: GSOMRulesConfig, batch: bool | None = None) -> dict:
-    """The long goal-disc sequence under one rule: does the map keep growing, is the cap hit?"""
-    n = np.array([r["online_n_nodes"] for r in runs])
-    g = [r["online_growths"] for r in runs]
-    d = {"seeds": len(n), "tasks": cfg.long_tasks, "final_nodes_per_seed": n[:, -1].tolist(),
-         "max_nodes_seen": int(n.max()), "seeds_at_cap": int((n[:, -1] >= cfg.max_nodes).sum()),
-         "cap_hits_total": int(sum(r["online_cap_hits"].sum() for r in runs)),
-         "additions_with_growth": int(sum((x > 0).sum() for x in g)),
-         "last_growth_at_task": [int(np.flatnonzero(x)[-1] + 1) if x.any() else 0 for x in g]}
-    for q in ("task1_cos", "mean_best_cos", "min_best_cos"):
-        d[f"{q}_final_per_seed"] = [round(float(r[f"online_{q}"][-1]), 4) for r in runs]
-    if cfg.batch if batch is None else batch:
-        d["batch_final_nodes_per_seed"] = [int(r["batch_n_nodes"]) for r in runs]
-        d["batch_cap_hits_total"] = int(sum(r["batch_cap_hits"] for r in runs))
-        d["batch_mean_best_cos_per_seed"] = [round(float(np.mean(r["batch_best_cos"])), 4) for r in runs]
-    return d
-
-
-def _identical(a: list[dict], b: list[dict], key: str) -> int:
-    return int(sum(x[key] == y[key] for x, y in zip(a, b)))
-
-
-# ---------------------------------------------------------------------- the figure
-def _plot(cfg, res, long_res, names, var_res=None, var_long=None):
-    fig, ax = plots.plt.subplots(2, 2, figsize=(10, 7.2))
-    (a1, a2), (a3, a4) = ax
-    rows, colours = [], {"mean": "tab:red", "zero": "tab:blue"}
-    ticks = []
-    for i, (rep, rule) in enumerate((r, u) for r in cfg.representations for u in cfg.rules):
-        ticks.append(f"{_LABEL[rep]}\n{rule}")
-        for j, proto in enumerate(("online", "batch") if cfg.batch else ("online",)):
-            for s, r in zip(cfg.seed_list, res[rep][rule]):
-                n = int(r[f"{proto}_n_nodes"][-1] if proto == "online" else r[f"{proto}_n_nodes"])
-                rows.append(["a", "final_nodes", rep, rule, proto, s, len(names), n, ""])
-            ys = [row[7] for row in rows if row[:5] == ["a", "final_nodes", rep, rule, proto]]
-            xs = i + (j - 0.5) * 0.35 + np.linspace(-0.08, 0.08, len(ys))
-            a1.scatter(xs, ys, s=14, color=colours[rule], marker="o" if proto == "online" else "^",
-                       facecolors=colours[rule] if proto == "online" else "none",
-                       label=f"{proto}" if i == 0 else None)
-    for rep, side in PAPER_SIDE.items():
-        if rep in cfg.representations:
-            k = cfg.representations.index(rep) * len(cfg.rules)
-            a1.hlines(side * side, k - 0.45, k + len(cfg.rules) - 0.55, colors="k", linestyles=":")
-            a1.text(k - 0.45, side * side * 1.08, f"paper {side}x{side}", fontsize=7)
-    a1.axhline(cfg.max_nodes, color="gray", ls="--", lw=0.8)
-    a1.text(-0.45, cfg.max_nodes * 0.8, f"cap {cfg.max_nodes}", fontsize=7, color="gray")
-    a1.set(xticks=range(len(ticks)), yscale="log", ylabel="SOM nodes after the 5 tasks",
-           title=f"(a) final map size, {cfg.seeds} seeds (o online, ^ batch)")
-    a1.set_xticklabels(ticks, fontsize=8)
-    a1.legend(fontsize=7, loc="center right")
-    K = len(names)
-    x = np.arange(1, K + 1)
-    for rep in cfg.representations:
-        for rule in cfg.rules:
-            t1 = np.array([r["online_task1_cos"] for r in res[rep][rule]])
-            mc = [mean_ci95(t1[:, k]) for k in range(K)]
-            m, h = np.array([v[0] for v in mc]), np.nan_to_num(np.array([v[1] for v in mc]))
-            a2.errorbar(x + (0.05 if rule == "zero" else -0.05), m, yerr=h, color=colours[rule], capsize=2,
-                        ls="-" if rep == "onehot" else "--", marker="o", ms=3, label=f"{_LABEL[rep]}, {rule}")
-            rows += [["b", "task1_cos", rep, rule, "online", "mean", int(k + 1), float(m[k]),
-                      round(float(h[k]), 6)] for k in range(K)]
-    for (rep, rule, v), runs in (var_res or {}).items():  # issue 17: the retentive growth rule, online
-        t1 = np.array([r["online_task1_cos"] for r in runs])
-        mc = [mean_ci95(t1[:, k]) for k in range(K)]
-        m, h = np.array([q[0] for q in mc]), np.nan_to_num(np.array([q[1] for q in mc]))
-        a2.errorbar(x + (0.1 if rule == "zero" else -0.1), m, yerr=h, color=colours[rule], capsize=2, ls=":",
-                    marker="s", ms=3, label=f"{_LABEL[rep]}, {rule}, {v}")
-        rows += [["b", "task1_cos", rep, f"{rule} {v}", "online", "mean", int(k + 1), float(m[k]),
-                  round(float(h[k]), 6)] for k in range(K)]
-    a2.set(xlabel="tasks stored (task1 … task5 added one by one)", ylabel="best-node cosine of task 1",
-           title="(b) how well the recycled map keeps task 1 (mean ± 95% CI)")
-    a2.legend(fontsize=7)
-    for rule in cfg.rules:
-        for s, r in zip(cfg.seed_list, long_res.get(rule, [])):
-            n = r["online_n_nodes"]
-            a3.plot(np.arange(1, len(n) + 1), n, color=colours[rule], lw=1, alpha=0.8,
-                    label=rule if s == cfg.seed else None)
-            rows += [["c", "nodes", "onehot", rule, "online", s, int(k + 1), int(v), ""] for k, v in enumerate(n)]
-        if long_res.get(rule):
-            for q, ls in (("task1_cos", "-"), ("mean_best_cos", "--")):
-                y = np.mean([r[f"online_{q}"] for r in long_res[rule]], axis=0)
-                a4.plot(np.arange(1, len(y) + 1), y, color=colours[rule], ls=ls, label=f"{rule}: {q}")
-                rows += [["d", q, "onehot", rule, "online", "mean", int(k + 1), float(v), ""]
-                         for k, v in enumerate(y)]
-    for (rule, v), runs in (var_long or {}).items():
-        for s, r in zip(cfg.seed_list, runs):
-            n = r["online_n_nodes"]
-            a3.plot(np.arange(1, len(n) + 1), n, color=colours[rule], lw=1, ls=":", label=f"{rule}, {v}" if s == cfg.seed else None)
-            rows += [["c", "nodes", "onehot", f"{rule} {v}", "online", s, int(k + 1), int(q), ""] for k, q in enumerate(n)]
-        for q, ls in (("task1_cos", "-."), ("min_best_cos", ":")):
-            y = np.mean([r[f"online_{q}"] for r in runs], axis=0)
-            a4.plot(np.arange(1, len(y) + 1), y, color=colours[rule], ls=ls, label=f"{rule}, {v}: {q}")
-            rows += [["d", q, "onehot", f"{rule} {v}", "online", "mean", int(k + 1), float(w), ""] for k, w in enumerate(y)]
-    a3.axhline(cfg.max_nodes, color="gray", ls="--", lw=0.8)
-    a3.set(xlabel="goal-disc tasks stored", ylabel="SOM nodes", yscale="log",
-           title=f"(c) long sequence, {cfg.long_seeds} seeds, cap {cfg.max_nodes}")
-    a4.set(xlabel="goal-disc tasks stored", ylabel="best-node cosine",
-           title="(d) long sequence: task 1 and mean of stored tasks")
-    for a in (a3, a4):
-        if a.get_legend_handles_labels()[0]:
-            a.legend(fontsize=7)
-    for a in ax.flat:
-        a.title.set_fontsize(9)
-    fig.tight_layout()
-    return fig, rows
-
-
 def fig_gsom_rules(cfg: GSOMRulesConfig, out_dir: str | Path, workers: int = 2, progress: bool = True,
                    backend: str = "process") -> dict:
     """Run the study and write ``gsom_rules.{png,csv,json}`` and ``gsom_rules_table.csv``; return the summary."""
@@ -438,7 +302,7 @@ def fig_gsom_rules(cfg: GSOMRulesConfig, out_dir: str | Path, workers: int = 2, 
     for rep in cfg.representations:
         for proto in protos:
             for u in cfg.rules:
-                d = _row_summary(res[rep][u], proto, names, cfg.max_nodes)
+                d = row_summary(res[rep][u], proto, names, cfg.max_nodes)
                 d["paper_nodes"] = PAPER_SIDE[rep] ** 2
                 table[f"{rep}/{proto}/{u}"] = d
                 f = d["final_nodes"]
@@ -447,7 +311,7 @@ def fig_gsom_rules(cfg: GSOMRulesConfig, out_dir: str | Path, workers: int = 2, 
                                  *[d["best_cos_mean"][n] for n in names], *[d["best_cos_min"][n] for n in names],
                                  d["task1_cos_final"]["mean"], d["task1_cos_final"]["min"]])
     for (rep, u, v), runs in var_res.items():
-        d = _row_summary(runs, "online", names, cfg.max_nodes)
+        d = row_summary(runs, "online", names, cfg.max_nodes)
         d["paper_nodes"] = PAPER_SIDE[rep] ** 2
         d["worst_best_cos_ever_per_seed"] = [round(float(r["online_worst_ever"]), 4) for r in runs]
         table[f"{rep}/online/{u}/{v}"] = d
@@ -460,16 +324,16 @@ def fig_gsom_rules(cfg: GSOMRulesConfig, out_dir: str | Path, workers: int = 2, 
     if set(cfg.rules) == set(RULES):
         for rep in cfg.representations:
             m, z = res[rep]["mean"], res[rep]["zero"]
-            same[rep] = {"online_nodes_identical": _identical(m, z, "online_nodes_digest"),
-                         "online_errors_identical": _identical(m, z, "online_errors_digest"), "seeds": len(m)}
+            same[rep] = {"online_nodes_identical": identical(m, z, "online_nodes_digest"),
+                         "online_errors_identical": identical(m, z, "online_errors_digest"), "seeds": len(m)}
             if cfg.batch:
-                same[rep]["batch_nodes_identical"] = _identical(m, z, "batch_nodes_digest")
+                same[rep]["batch_nodes_identical"] = identical(m, z, "batch_nodes_digest")
         if long_seeds:
-            same["long"] = {"online_nodes_identical": _identical(long_res["mean"], long_res["zero"], "online_nodes_digest"),
+            same["long"] = {"online_nodes_identical": identical(long_res["mean"], long_res["zero"], "online_nodes_digest"),
                             "seeds": len(long_seeds)}
-    long_table = {u: _long_summary(long_res[u], cfg) for u in cfg.rules if long_res[u]}
+    long_table = {u: long_summary(long_res[u], cfg) for u in cfg.rules if long_res[u]}
     for (u, v), runs in var_long.items():
-        long_table[f"{u}/{v}"] = {**_long_summary(runs, cfg, batch=False),
+        long_table[f"{u}/{v}"] = {**long_summary(runs, cfg, batch=False),
                                   "worst_best_cos_ever_per_seed": [round(float(r["online_worst_ever"]), 4) for r in runs]}
 
     header = (["representation", "protocol", "rule", "seeds", "final_nodes_mean", "final_nodes_ci95", "final_nodes_min",
@@ -478,7 +342,7 @@ def fig_gsom_rules(cfg: GSOMRulesConfig, out_dir: str | Path, workers: int = 2, 
               + ["task1_cos_final_mean", "task1_cos_final_min"])
     out.mkdir(parents=True, exist_ok=True)
     write_csv(out / "gsom_rules_table.csv", header, tab_rows)
-    fig, rows = _plot(cfg, res, long_res, names, var_res, var_long)
+    fig, rows = plot(cfg, res, long_res, names, var_res, var_long)
     summary = {"seed": cfg.seed, "seeds": cfg.seed_list, "config": cd, "tasks": names, "table": table,
                "rules_identical": same, "long_sequence": long_table,
                "wall_time_s": round(time.perf_counter() - t0, 2), "workers": workers, "backend": backend}
