@@ -222,7 +222,8 @@ def td_update(theta, phi, actions, cumulant, phi_next, next_actions, terminal, c
         if cut is not None:
             traces *= ~np.asarray(cut, bool)[:, :, None, None]
         P = pol.shape[1]
-        traces[b[:, :, None], np.arange(P)[None, :, None], a[:, :, None], idx[:, None, :]] = val[:, None, :]
+        rb, rk = np.nonzero(val)  # the real entries only: a padding entry (index 0, value 0) must not write e[a, 0]
+        traces[rb[:, None], np.arange(P)[None, :], a[rb, :1], idx[rb, rk][:, None]] = val[rb, rk][:, None]
         for p in range(P):  # a view of the target column when every agent updates the same policy
             same = (pol[:, p] == pol[0, p]).all()
             view = theta[:, pol[0, p]] if same else theta[np.arange(B), pol[:, p]]

@@ -73,6 +73,42 @@ def ppr_curves() -> tuple[list[str], list[list]]:
     return ["strategy", "run", "episode", "steps", "evaluation"], rows
 
 
+def sfql_curves(engine: str = "numpy") -> tuple[list[str], list[list]]:
+    """Issue 18's SFQL strategies at the golden scale, in both of ``paper2d sfql``'s settings.
+
+    ``sequence``: the study's sequential job of ``sfql`` (tasks 1-5 in paper order, each
+    run's sources its own earlier tasks); ``library``: figure 5's pipeline (sources 1-4,
+    4 episodes, their successor features learned off-policy), then task 5 with ``sfql`` and
+    ``sfql_oracle_w``.  ``engine`` selects the learning loop (the golden is the reference's;
+    ``tests/test_sfql_kernel.py`` recomputes it with ``engine="numba"``).
+    """
+    from dataclasses import replace
+
+    from evobot_sim.paper2d.ppr import PPR_SF_STRATEGIES, PPRConfig
+    from evobot_sim.paper2d.sfql_ppr import sources_job, target_job
+    from evobot_sim.paper2d.study import _sequence_job, discover_tasks
+
+    c = replace(GOLDEN_STUDY, engine=engine)
+    patterns, names = discover_tasks(c)
+    rows = []
+    m = _sequence_job(c.to_dict(), [list(p) for p in patterns], "sfql", c.epsilon,
+                      list(range(c.runs)))
+    for k, task in enumerate(names):
+        for r in range(c.runs):
+            for e in range(c.episodes):
+                rows.append(["sequence", "sfql", task, r, e + 1, int(m["steps"][k, r, e]), _f(m["returns"][k, r, e]),
+                             _f(m["evaluation"][k, r, e])])
+    p = PPRConfig(study=c, source_episodes=4, strategies=PPR_SF_STRATEGIES)
+    src = sources_job(p.to_dict())
+    for s in ("sfql", "sfql_oracle_w"):
+        res = target_job(p.to_dict(), src["theta"].tolist(), src["w"].tolist(), s, PPR_SF_STRATEGIES.index(s))
+        for r in range(c.runs):
+            for e in range(c.episodes):
+                rows.append(["library", s, p.target, r, e + 1, int(res["steps"][r, e]), _f(res["returns"][r, e]),
+                             _f(res["evaluation"][r, e])])
+    return ["setting", "strategy", "task", "run", "episode", "steps", "return", "evaluation"], rows
+
+
 def scaling_nodes() -> tuple[list[str], list[list]]:
     """Figure 6's pipeline at 6 tasks: node count after each task is added (integers)."""
     from evobot_sim.runner import _save
@@ -119,6 +155,7 @@ GOLDENS: dict[str, Callable[[], tuple[list[str], list[list]]]] = {
     "sequence_returns.csv": sequence_curves,
     "ppr_task5.csv": ppr_curves,
     "scaling_nodes.csv": scaling_nodes,
+    "sfql_task5.csv": sfql_curves,
 }
 
 

@@ -2,8 +2,12 @@
 
 What is pinned (``evobot_sim.goldens``): the sequential study (both strategies,
 5 tasks, 2 runs x 4 episodes), figure 5's pipeline (sources, then PPR / SOM advice /
-ε-greedy on task 5), figure 6's node counts as tasks are added, and the robot study's
-pipeline at a tiny scale (exploration, knowledge base, T1 per strategy).
+ε-greedy on task 5), figure 6's node counts as tasks are added, the robot study's
+pipeline at a tiny scale (exploration, knowledge base, T1 per strategy), and issue 18's
+SFQL strategies (``sfql_task5.csv``: ``sfql``'s sequential job over the 5 tasks, and
+``sfql`` / ``sfql_oracle_w`` on task 5 from figure 5's sources and their successor
+features).  The same goldens from the compiled loop: ``tests/test_paper2d_kernel.py``
+(Q(λ)) and ``tests/test_sfql_kernel.py`` (SFQL).
 
 Tolerance.  Integer columns — environment steps per episode, SOM node counts — must
 match exactly: they are discrete outcomes of the seeded random streams, and any change
@@ -62,3 +66,16 @@ def test_regenerate_writes_atomically_and_reports_changes(tmp_path, monkeypatch)
     assert "g.csv: CHANGED (1 difference(s))" in out.getvalue() and "steps: 3 != golden 4" in out.getvalue()
     assert (tmp_path / "g.csv").read_text() == "steps,return\n3,-20.0\n"
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary files left
+
+
+def test_sfql_golden_covers_both_settings_and_learns():
+    """The SFQL golden pins what a bug would move: both settings and strategies, reached goals, and
+    GPI evaluations that change over the episodes (not a constant curve)."""
+    header, rows = goldens._read(GOLDEN_DIR / "sfql_task5.csv")
+    assert header == ["setting", "strategy", "task", "run", "episode", "steps", "return", "evaluation"]
+    keys = {(r[0], r[1]) for r in rows}
+    assert keys == {("sequence", "sfql"), ("library", "sfql"), ("library", "sfql_oracle_w")}
+    assert {r[2] for r in rows if r[0] == "sequence"} == {f"task{k}" for k in range(1, 6)}
+    cap = goldens.GOLDEN_STUDY.max_steps
+    assert any(int(r[5]) < cap for r in rows)  # some episodes reached the goal
+    assert len({r[7] for r in rows}) > len(rows) // 2

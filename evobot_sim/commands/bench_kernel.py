@@ -10,6 +10,13 @@ the per-episode evaluation (timed separately by the study).  The loops are
 the kernels (or loads them from numba's disk cache).  Printed: µs per agent-step of
 each, the ratio (the result on a shared machine), and whether the two episode logs are
 identical.  The issue's goal is a ratio ≥ 30.
+
+``--strategy sfql`` (issue 18): the agents learn task 5 with SFQL (successor features +
+GPI, w by least squares, the 2D study's α, γ, λ) over four seeded random source sets
+(tasks 1–4; J = 5 policies × 9 actions × 204 features × d = 12 reward features); the
+loops are :func:`agents.episodes.learn` with :class:`~evobot_sim.paper2d.sfql.SFLearner`
+and :func:`evobot_sim.paper2d.fast_sfql.learn_compiled_sfql`.  Its numpy reference is
+~1 ms per agent-step: use fewer ``--episodes`` / ``--max-steps`` than for Q(λ).
 """
 
 from __future__ import annotations
@@ -31,14 +38,48 @@ def register_bench(sub) -> None:
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--max-steps", type=int, default=1000)
     p.add_argument("--epsilon", type=float, default=0.3)
-    p.add_argument("--strategy", choices=("epsilon_greedy", "som_advice"), default="epsilon_greedy")
+    p.add_argument("--strategy", choices=("epsilon_greedy", "som_advice", "sfql"), default="epsilon_greedy")
     p.add_argument("--repeat", type=int, default=2, help="best of this many interleaved rounds")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run)
 
 
+def _sfql_job(args, engine: str):
+    """The SFQL bench job (module docstring): (seconds, log)."""
+    from agents.episodes import learn
+    from agents.exploration import EpsilonGreedy
+    from agents.successor_features import SFQLAgent, SuccessorFeatures
+    from evobot_sim.paper2d.fast_sfql import learn_compiled_sfql
+    from evobot_sim.paper2d.nav import EndMask
+    from evobot_sim.paper2d.sfql import SFGoalNav, SFLearner, reward_features, sf_config
+    from evobot_sim.paper2d.study import Paper2DConfig
+    from evobot_sim.paper2d.world import KinematicWorld2D
+
+    c = Paper2DConfig()
+    world = KinematicWorld2D(c.layout)
+    spec = c.spec(world)
+    names = world.layout.task_names
+    P = np.array([world.layout.task_pattern(n) for n in names], np.float64)
+    rf = reward_features(world, P)
+    g = np.random.default_rng([args.seed, 18])
+    S = len(P) - 1
+    src = SuccessorFeatures(g.standard_normal((S, world.n_actions, spec.n_features, rf.d)),
+                            np.stack([rf.weights(k) for k in range(S)]), np.arange(S), list(names[:S]), rf.names,
+                            spec.fingerprint)
+    agent = SFQLAgent(src, args.agents, world.n_actions, spec.n_features, rf.d, S, sf_config(c, "sfql"))
+    env = SFGoalNav(world, spec, np.repeat(P[S:], args.agents, axis=0), args.agents, rf)
+    loop = learn if engine == "numpy" else learn_compiled_sfql
+    rng = np.random.default_rng([args.seed, 16])
+    t = time.perf_counter()
+    log = loop(env, SFLearner(agent, env), 0, EndMask(EpsilonGreedy(args.epsilon)), args.episodes, rng,
+               max_steps=args.max_steps)
+    return time.perf_counter() - t, log
+
+
 def _job(args, engine: str):
+    if args.strategy == "sfql":
+        return _sfql_job(args, engine)
     from agents.episodes import learn
     from agents.exploration import EpsilonGreedy, SOMAdvice
     from agents.qlearning import ParallelQLambda
@@ -92,7 +133,8 @@ def run(args) -> int:
     if args.json:
         print(json.dumps(out, indent=2))
     else:
-        print(f"2D learning loop, {args.agents} agents x 9 actions x 204 features, {args.strategy} eps={args.epsilon}, "
+        what = "5 policies x 9 actions x 204 features x 12 SFs" if args.strategy == "sfql" else "9 actions x 204 features"
+        print(f"2D learning loop, {args.agents} agents x {what}, {args.strategy} eps={args.epsilon}, "
               f"{agent_steps} agent-steps")
         print(f"  numpy reference  {us['numpy']:9.3f} us/agent-step")
         print(f"  numba kernel     {us['numba']:9.3f} us/agent-step")

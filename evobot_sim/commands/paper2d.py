@@ -146,8 +146,8 @@ def _study(args):
         kw["epsilon"] = args.epsilon
     if args.figure in ("returns", "sweep"):
         kw["strategies"] = FIGURE_STRATEGIES + (SF_STRATEGIES if getattr(args, "sfql", False) else ())
-    if kw["engine"] == "numba" and (getattr(args, "sfql", False) or args.figure == "sfql"):
-        print("note: SFQL has no compiled kernel; its jobs run the numpy loop (the others use --engine numba)",
+    if kw["engine"] == "numba" and (args.figure == "sfql" or (args.figure == "ppr" and getattr(args, "sfql", False))):
+        print("note: figure 5's SF sources (Q(λ) + ψ off-policy) run the numpy loop; SFQL's target learning is compiled",
               file=sys.stderr)
     if args.figure == "som-map":
         kw["features"] = args.feature_kind

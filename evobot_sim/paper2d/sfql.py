@@ -23,8 +23,10 @@ w (zero-shot transfer).  In the sequential study a run's sources are the sets it
 on its earlier tasks (Algorithm 3); in figure 5 they are learned by
 :func:`evobot_sim.paper2d.sfql_ppr.sources_job` from the *same* ε-greedy experience as the PPR library (the library's Q(λ) weights come
 out bit for bit the same; ψ_j follows the greedy policy of the evolving Q_j, off-policy).
-The compiled loop (``engine="numba"``) has no SFQL kernel: these jobs always run the numpy
-reference (the CLI says so).
+With ``engine="numba"`` the target learning runs the compiled loop
+:func:`evobot_sim.paper2d.fast_sfql.learn_compiled_sfql` (kernels in :mod:`agents.sfql_numba`:
+the reference's numbers, ``tests/test_sfql_kernel.py``); figure 5's source learning
+(:func:`~evobot_sim.paper2d.sfql_ppr.sources_job`, Q(λ) + ψ off-policy) always runs the numpy reference.
 """
 
 from __future__ import annotations
@@ -140,14 +142,18 @@ class GPIEvaluation(BatchedEvaluation):
     """The study's batched per-episode evaluation (:class:`~evobot_sim.paper2d.nav.BatchedEvaluation`), of GPI policies.
 
     ``learn`` calls it with the effective weights (n, J, A, F) of the agents that just ended
-    an episode; snapshots are evaluated ``batch`` at a time with :func:`evaluate_gpi`.
+    an episode; snapshots are evaluated ``batch`` at a time with :func:`evaluate_gpi`
+    (``engine="numba"``: :func:`evobot_sim.paper2d.gpi_kernel.evaluate_gpi_compiled`, the same numbers).
     """
 
     def __init__(self, c, world, spec, targets, rng, recorder: EndMask, batch: int = 32):
         super().__init__(c, world, spec, targets, rng, recorder, batch)
 
     def _evaluate(self, W: np.ndarray, targets: np.ndarray) -> np.ndarray:
-        return evaluate_gpi(self.world, W, self.spec, targets, self.rng, self.c.eval_starts, self.c.eval_horizon)
+        evaluate = evaluate_gpi
+        if self.c.engine == "numba" and not len(self.world.box_lo):  # the same numbers, compiled
+            from evobot_sim.paper2d.gpi_kernel import evaluate_gpi_compiled as evaluate
+        return evaluate(self.world, W, self.spec, targets, self.rng, self.c.eval_starts, self.c.eval_horizon)
 
 
 def learn_target(c, world, spec, rf, targets, k_goal: int, sources, strategy: str, epsilon: float, rng, eval_rng):
@@ -160,8 +166,14 @@ def learn_target(c, world, spec, rf, targets, k_goal: int, sources, strategy: st
     env = SFGoalNav(world, spec, targets, B, rf)
     rec = EndMask(EpsilonGreedy(epsilon))
     evaluate = GPIEvaluation(c, world, spec, targets, eval_rng, rec)
-    log = learn(env, SFLearner(agent, env), 0, rec, c.episodes, rng, max_steps=c.max_steps, evaluate=evaluate,
-                progress=report_progress)
+    learner, loop = SFLearner(agent, env), learn
+    if c.engine == "numba":  # the compiled loop (issue 16) where it reproduces this job; the reference elsewhere
+        from evobot_sim.paper2d import fast_sfql
+
+        if fast_sfql.sfql_compilable(env, learner, rec) is None:
+            loop = fast_sfql.learn_compiled_sfql
+    log = loop(env, learner, 0, rec, c.episodes, rng, max_steps=c.max_steps, evaluate=evaluate,
+               progress=report_progress)
     agent.check_finite()
     log.evaluation = evaluate.flush()
     return agent, log, before

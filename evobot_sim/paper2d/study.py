@@ -38,7 +38,7 @@ the paper left out, appended so the first two keep their seeds and numbers):
 ``sfql``, ``sfql_oracle_w``
     issue 18's peer: successor features + GPI (Barreto et al. 2017), each run's sources
     its own earlier tasks; w fitted online, or the true w (:mod:`evobot_sim.paper2d.sfql`;
-    always the numpy loop, whatever ``engine``).
+    ``engine="numba"`` runs its compiled loop, :mod:`evobot_sim.paper2d.fast_sfql`).
 
 One *job* = one strategy × one ε × a chunk of runs, batched into one numpy computation;
 jobs run on a process pool (or Ray) and are cached on disk, so a killed study resumes.

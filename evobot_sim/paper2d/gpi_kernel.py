@@ -1,0 +1,140 @@
+"""The GPI policy's greedy evaluation (:func:`evobot_sim.paper2d.sfql.evaluate_gpi`), compiled (issue 18).
+
+:func:`evaluate_gpi_compiled` is :func:`~evobot_sim.paper2d.sfql.evaluate_gpi` number for
+number — the paper's protocol (random starts × a horizon, greedy, "contains" goals) of the
+policy argmax_a max_j W_j[a]·φ(s) — as :func:`~evobot_sim.paper2d.world_kernel.evaluate_greedy_compiled`
+is the world's greedy evaluation: the Q rows and the tabulated stimulus rows come from the
+reference's own :class:`~evobot_sim.paper2d.world._SparseLinearQ` (of all R·J weight
+matrices), Q_j is summed in the reference's order and the max over j taken per action as
+``np.maximum`` does, the start points and tie draws come from ``rng`` in the reference's
+order, and the mean over the starts is numpy's.  ``tests/test_sfql_kernel.py`` checks it.
+At the paper's scale (10 runs × 1000 episodes × 5 tasks, one evaluation after every
+episode) the numpy evaluation would take longer than the compiled learning itself.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from agents.qlambda_numba import greedy_batch
+
+from evobot_sim.paper2d.world_kernel import world_step
+
+__all__ = ["evaluate_gpi_compiled"]
+
+
+def evaluate_gpi_compiled(world, W, spec, patterns, rng, n_starts: int = 100, horizon: int = 100) -> np.ndarray:
+    """:func:`~evobot_sim.paper2d.sfql.evaluate_gpi` compiled; W (R, J, A, F) → (R,).  No obstacle boxes."""
+    from evobot_sim.paper2d.world import _SparseLinearQ
+
+    if len(world.box_lo):
+        raise ValueError("the compiled GPI evaluation has no obstacle boxes: use engine 'numpy' for this layout")
+    W = np.asarray(W, dtype=np.float64)
+    R, J, A, F = W.shape
+    q_of = _SparseLinearQ(W.reshape(R * J, A, F), spec, world.n_actions, world.n_stimuli)
+    req = np.ascontiguousarray(np.repeat(world._resolve_patterns(patterns, R), n_starts, axis=0), dtype=np.float64)
+    onehot = spec.kind == "onehot"
+    dims = spec.dims
+    low = np.array([d.low for d in dims], np.float64)
+    scale = np.array([d.bins / (d.high - d.low) for d in dims], np.float64)
+    top = np.array([d.bins - 1 for d in dims], np.int64)
+    offset = np.array(spec._offsets if onehot else [dims[1].bins, 1], np.int64)
+    n_env = q_of.n_env
+    env_rows = q_of.env_rows if n_env else np.zeros((1, world.n_actions))
+    ret = _evaluate_gpi(q_of.rows, env_rows, q_of.F, J, n_env, onehot, low, scale, top, offset, req,
+                        np.ascontiguousarray(world.moves), np.asarray(world.free_lo, np.float64),
+                        np.asarray(world.free_hi, np.float64),
+                        np.ascontiguousarray(world.stimulus_centers, dtype=np.float64).reshape(-1, 2),
+                        np.asarray(world.stimulus_radii, np.float64).reshape(-1),
+                        np.array([world.goal_reward, world.bump_reward, world.step_reward]), R, n_starts, horizon, rng)
+    return ret.reshape(R, n_starts).mean(axis=1)
+
+
+@njit(cache=True)
+def _evaluate_gpi(rows, env_rows, F, J, n_env, onehot, low, scale, top, offset, req, moves, free_lo, free_hi, centers,
+                  radii, rewards, R, n_starts, horizon, rng):
+    """The rollouts of :func:`evaluate_gpi_compiled`: each rollout's return (R·n_starts,)."""
+    N = R * n_starts
+    A = rows.shape[1]
+    S = centers.shape[0]
+    pos = np.empty((N, 2))
+    for i in range(N):  # rng.uniform(free_lo, free_hi, size=(N, 2)): low + (high - low)·u, row-major
+        for d in range(2):
+            pos[i, d] = free_lo[d] + (free_hi[d] - free_lo[d]) * rng.random()
+    bits = np.zeros((N, S))
+    n_req = np.empty(N)
+    for i in range(N):
+        c = 0.0
+        for s in range(S):
+            c += req[i, s]
+        n_req[i] = c - 0.5
+        for s in range(S):
+            dx = pos[i, 0] - centers[s, 0]
+            dy = pos[i, 1] - centers[s, 1]
+            d2 = dx * dx
+            d2 += dy * dy
+            bits[i, s] = 1.0 if d2 <= radii[s] * radii[s] else 0.0
+    live = np.arange(N)
+    n_live = N
+    ret = np.zeros(N)
+    q = np.zeros((N, A))
+    acts = np.zeros(N, np.int64)
+    act = np.zeros(8, np.int64)
+    qj = np.zeros(A)
+    for _ in range(horizon):
+        for jj in range(n_live):
+            i = live[jj]
+            if onehot:
+                na = 0
+                for d in range(low.shape[0]):
+                    k = int(math.floor((pos[i, d] - low[d]) * scale[d]))
+                    act[na] = min(max(k, 0), top[d]) + offset[d]
+                    na += 1
+            else:
+                cell = 0
+                for d in range(low.shape[0]):
+                    k = int(math.floor((pos[i, d] - low[d]) * scale[d]))
+                    cell += min(max(k, 0), top[d]) * offset[d]
+                act[0] = cell
+                na = 1
+            code = 0
+            if n_env:
+                for s in range(n_env):
+                    if bits[i, s] != 0.0:
+                        code += 1 << s
+            base = (i // n_starts) * J
+            for j in range(J):  # Q_j(s, ·) as _SparseLinearQ sums it (state rows in order, then the stimulus row)
+                r0 = (base + j) * F
+                for a in range(A):
+                    qj[a] = rows[r0 + act[0], a]
+                for m in range(1, na):
+                    for a in range(A):
+                        qj[a] += rows[r0 + act[m], a]
+                if n_env:
+                    e0 = (base + j) * (1 << n_env) + code
+                    for a in range(A):
+                        qj[a] += env_rows[e0, a]
+                if j == 0:
+                    for a in range(A):
+                        q[jj, a] = qj[a]
+                else:  # np.maximum(q, q_j): the larger, NaN-propagating
+                    for a in range(A):
+                        if qj[a] > q[jj, a] or qj[a] != qj[a]:
+                            q[jj, a] = qj[a]
+        greedy_batch(q[:n_live], rng, acts[:n_live])
+        n_keep = 0
+        for jj in range(n_live):
+            i = live[jj]
+            r, reached, _ = world_step(pos, bits, i, acts[jj], moves, free_lo, free_hi, centers, radii, req, n_req,
+                                       rewards)
+            ret[i] += r
+            if not reached:
+                live[n_keep] = i
+                n_keep += 1
+        if n_keep == 0:
+            break
+        n_live = n_keep
+    return ret
