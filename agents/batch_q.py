@@ -57,7 +57,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SparseRows", "FQIConfig", "FQILog", "fitted_q_iteration", "benchmark"]
+__all__ = ["SparseRows", "FQIConfig", "FQILog", "PerActionRidge", "fitted_q_iteration", "benchmark"]
 
 _TINY = 1e-300  # |w| below this is flushed to 0 (no subnormal slowdowns)
 
@@ -261,6 +261,65 @@ def _pcg(matvec, b, x, Mx, dinv, tol: float, rtol: float, max_iter: int):
     return x, max_iter, b - res
 
 
+class PerActionRidge:
+    """The per-action ridge regressions of a fixed design, for C right-hand sides at once.
+
+    W[:, a] = argmin_w Σ_{i: a_i = a} (φ(s_i) · w − y_i)² + λ_a |w|², λ_a = ridge · N_a, for
+    every column of y (N, C); the solver of the module docstring (``direct``: M_a⁻¹ once;
+    ``cg``: warm-started from the last solution).  Shared by :func:`fitted_q_iteration`
+    (C = T tasks) and :func:`agents.batch_sf.fitted_sf_evaluation` (C = J policies × d
+    reward features): the Gram matrices depend on (φ(s_i), a_i) only.
+
+    Parameters
+    ----------
+    phi : SparseRows -- features of s_i
+    a : (N,) int array in [0, n_actions)
+    n_actions : int
+    X0 : (A, F, C) array -- the start (the warm start of ``cg``)
+    config : FQIConfig -- ``ridge``, ``solver``, ``direct_max_features`` and the CG settings
+    """
+
+    def __init__(self, phi: SparseRows, a: np.ndarray, n_actions: int, X0: np.ndarray, config: FQIConfig):
+        cfg, A, F = config, int(n_actions), phi.n_features
+        self.cfg, self.A, self.F, self.C = cfg, A, F, X0.shape[2]
+        self.X = X0
+        self.sa, first, self.inv_sa = SparseRows(phi.indices + a[:, None] * F, phi.values, A * F).unique()  # φ(s, a)
+        count, a_sa = np.bincount(self.inv_sa, minlength=len(self.sa)).astype(np.float64), a[first]
+        lam = (cfg.ridge * np.maximum(np.bincount(a, minlength=A), 1))[:, None, None]
+        self.solver = cfg.solver if cfg.solver != "auto" else ("direct" if F <= cfg.direct_max_features else "cg")
+        self.cg_iterations = 0
+        sa = self.sa
+        if self.solver == "direct":
+            s_rows, self.Minv = SparseRows(sa.indices - a_sa[:, None] * F, sa.values, F), np.empty((A, F, F))
+            for act in range(A):
+                M = s_rows.take(a_sa == act).gram(count[a_sa == act]) + lam[act, 0, 0] * np.eye(F)
+                L_inv = _lower_inverse(np.linalg.cholesky(M))
+                self.Minv[act] = L_inv.T @ L_inv
+        else:
+            self.dinv = 1.0 / (SparseRows(sa.indices, sa.values ** 2, A * F).tdot(count).reshape(A, F, 1) + lam)
+            C = self.C
+
+            def matvec(x):
+                return sa.tdot(count[:, None] * sa.dot(x.reshape(A * F, C))).reshape(A, F, C) + lam * x
+
+            self.matvec = matvec
+            self.MX = matvec(self.X)
+
+    def solve(self, y: np.ndarray) -> np.ndarray:
+        """X (A, F, C): the regressions of the targets y (N, C); kept as the next warm start."""
+        A, F, C, cfg = self.A, self.F, self.C, self.cfg
+        y_sum = np.stack([np.bincount(self.inv_sa, y[:, t], len(self.sa)) for t in range(C)], axis=1)
+        b = self.sa.tdot(y_sum).reshape(A, F, C)  # Φ_aᵀ y for every (a, column)
+        if self.solver == "direct":
+            X = (b.transpose(0, 2, 1) @ self.Minv).transpose(0, 2, 1)  # M_a⁻¹ is symmetric
+        else:
+            X, self.cg_iterations, self.MX = _pcg(self.matvec, b, self.X, self.MX, self.dinv, cfg.cg_tol,
+                                                  cfg.cg_rtol, cfg.cg_max_iter)
+        X[np.abs(X) < _TINY] = 0.0
+        self.X = X
+        return X
+
+
 def fitted_q_iteration(phi, a, r, phi_next, done, n_actions: int,
                        config: FQIConfig = FQIConfig(), W0: np.ndarray | None = None):
     """Linear fitted Q iteration for T tasks sharing one log of N transitions.
@@ -287,25 +346,8 @@ def fitted_q_iteration(phi, a, r, phi_next, done, n_actions: int,
     W0 = np.asarray(W0, dtype=np.float64)
     if W0.shape != (T, A, F) or not np.isfinite(W0).all():
         _fail(f"W0 must be finite with shape {(T, A, F)}, got {W0.shape}")
-    X = np.ascontiguousarray(W0.transpose(1, 2, 0))  # (A, F, T): column (a, t) is one regression
-    sa, first, inv_sa = SparseRows(phi.indices + a[:, None] * F, phi.values, A * F).unique()  # φ(s, a)
-    count, a_sa = np.bincount(inv_sa, minlength=len(sa)).astype(np.float64), a[first]
-    nxt, _, inv_next = phi_next.unique()
-    lam = (cfg.ridge * np.maximum(np.bincount(a, minlength=A), 1))[:, None, None]
-    solver = cfg.solver if cfg.solver != "auto" else ("direct" if F <= cfg.direct_max_features else "cg")
-    if solver == "direct":
-        s_rows, Minv = SparseRows(sa.indices - a_sa[:, None] * F, sa.values, F), np.empty((A, F, F))
-        for act in range(A):
-            M = s_rows.take(a_sa == act).gram(count[a_sa == act]) + lam[act, 0, 0] * np.eye(F)
-            L_inv = _lower_inverse(np.linalg.cholesky(M))
-            Minv[act] = L_inv.T @ L_inv
-    else:
-        dinv = 1.0 / (SparseRows(sa.indices, sa.values ** 2, A * F).tdot(count).reshape(A, F, 1) + lam)
-
-        def matvec(x):
-            return sa.tdot(count[:, None] * sa.dot(x.reshape(A * F, T))).reshape(A, F, T) + lam * x
-
-        MX = matvec(X)
+    fits = PerActionRidge(phi, a, A, np.ascontiguousarray(W0.transpose(1, 2, 0)), cfg)  # column (a, t): one regression
+    X, nxt, _, inv_next = fits.X, *phi_next.unique()
 
     def q_next(x):  # Q(s', a') on the distinct next states, columns (a', t)
         return nxt.dot(x.transpose(1, 0, 2).reshape(F, A * T))
@@ -322,21 +364,16 @@ def fitted_q_iteration(phi, a, r, phi_next, done, n_actions: int,
         if cfg.clip_targets:
             clipped.append(float(((y < lo) | (y > hi)).mean()) if N else 0.0)
             np.minimum(np.maximum(y, lo, out=y), hi, out=y)
-        y_sum = np.stack([np.bincount(inv_sa, y[:, t], len(sa)) for t in range(T)], axis=1)
-        b = sa.tdot(y_sum).reshape(A, F, T)  # Φ_aᵀ y for every (a, t)
-        if solver == "direct":
-            X = (b.transpose(0, 2, 1) @ Minv).transpose(0, 2, 1)  # M_a⁻¹ is symmetric
-        else:
-            X, its, MX = _pcg(matvec, b, X, MX, dinv, cfg.cg_tol, cfg.cg_rtol, cfg.cg_max_iter)
-            cg_its.append(its)
-        X[np.abs(X) < _TINY] = 0.0
+        X = fits.solve(y)
+        if fits.solver == "cg":
+            cg_its.append(fits.cg_iterations)
         Qn, d = q_next(X), Qn
         d -= Qn
         deltas.append(float(max(d.max(initial=0.0), -d.min(initial=0.0))))
         if deltas[-1] < cfg.tol:
             converged = True
             break
-    log = FQILog(len(deltas), converged, tuple(deltas), tuple(clipped), tuple(cg_its), solver,
+    log = FQILog(len(deltas), converged, tuple(deltas), tuple(clipped), tuple(cg_its), fits.solver,
                  setup, time.perf_counter() - t0)
     return np.ascontiguousarray(X.transpose(2, 0, 1)), log
 

@@ -140,7 +140,12 @@ def write_report(cfg, out: Path, layout, names, explored, kb, jobs, results) -> 
     media = _video(cfg, out, by.get(("som_advice", 0)) or by.get((strategies[0], 0)))
     seen_counts = {name: int((seen[:, 2] == k).sum()) for k, name in enumerate(names)}
     transfer = transfer_verdicts(cfg, out, layout, names, explored, kb, strategies, by)
-    return {"study": "robot", "config": cfg.to_dict(), "source_tasks": dict(zip(names, explored["patterns"].tolist())),
+    extra = {}
+    if any(s in ("sfql", "sfql_oracle_w") for s in strategies):  # issue 18: jump-start and the psi fit's time
+        from evobot_sim.studies.robot_sfql import sfql_report
+
+        extra["sfql"] = sfql_report(cfg, out, strategies, by, explored)
+    return {**extra, "study": "robot", "config": cfg.to_dict(), "source_tasks": dict(zip(names, explored["patterns"].tolist())),
             "exploration_steps": int(explored["steps"]), "exploration_goal_steps": seen_counts,
             "source_learning_s": float(explored["fqi_seconds"]) if "fqi_seconds" in explored else None,
             "results": table, "paper": PAPER, "som_map": map_summary, "transfer": transfer,

@@ -15,7 +15,8 @@ from agents.gsom import GSOMConfig
 from agents.gsom_retentive import GrowthRule
 from agents.qlearning import QLambdaConfig
 
-__all__ = ["ADVISED", "DEFAULT_STRATEGIES", "RobotStudyConfig", "SOURCE_LEARNERS", "STRATEGIES", "ZERO_INIT", "make_env"]
+__all__ = ["ADVISED", "DEFAULT_STRATEGIES", "RobotStudyConfig", "SFQL", "SOURCE_LEARNERS", "STRATEGIES", "ZERO_INIT",
+           "make_env"]
 
 # som_advice_kb_update: SOM advice whose knowledge base also receives each target it learned
 # (Algorithm 2's last line), so T2 and T3 can use T1 (and T2); greedy: ε = 0 (issue 6);
@@ -23,12 +24,15 @@ __all__ = ["ADVISED", "DEFAULT_STRATEGIES", "RobotStudyConfig", "SOURCE_LEARNERS
 STRATEGIES = ("epsilon_greedy", "som_advice", "som_advice_kb_update", "greedy",
               "epsilon_greedy_zero", "som_advice_zero",
               # issue 15's controls (transfer_controls.py) and the TD-selected advice (agents/advice_selection.py)
-              "fixed_source", "unrelated_kb", "som_advice_td")
+              "fixed_source", "unrelated_kb", "som_advice_td",
+              # issue 18: successor features + GPI (robot_sfql.py); *_oracle_w: the target's true reward weights
+              "sfql", "sfql_oracle_w")
 SOURCE_LEARNERS = ("online", "fqi")
 DEFAULT_STRATEGIES = STRATEGIES[:4]
 ADVISED = ("som_advice", "som_advice_kb_update", "som_advice_zero", "fixed_source", "unrelated_kb", "som_advice_td")
 CONTROLS = ("fixed_source", "unrelated_kb")  # need more than the study's knowledge base
 ZERO_INIT = ("epsilon_greedy_zero", "som_advice_zero")
+SFQL = ("sfql", "sfql_oracle_w")  # need the sources' successor features from step 1 (robot_sfql.py)
 
 
 @dataclass(frozen=True)

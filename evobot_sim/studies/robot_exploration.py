@@ -3,17 +3,21 @@
 The EvoBot drives with random actions (ε = 1) for ``explore_s`` simulated seconds at 3 Hz
 (paper: 1 h); the adaptive clustering of Section 3.3 on the 3 environment bits discovers the
 source tasks; their value functions are learned from that one stream by the study's source
-learner (:mod:`evobot_sim.studies.transfer_controls`).
+learner (:mod:`evobot_sim.studies.transfer_controls`).  With an SF strategy in the study
+(issue 18) the successor features of every source's greedy policy are fitted to the same log
+(:func:`evobot_sim.studies.robot_sfql.source_successor_features`).
 """
 
 from __future__ import annotations
+
+import time
 
 import numpy as np
 
 from agents.clustering import AdaptiveClustering
 from agents.qlearning import make_learner
 
-from evobot_sim.studies.robot_config import RobotStudyConfig, make_env
+from evobot_sim.studies.robot_config import SFQL, RobotStudyConfig, make_env
 from evobot_sim.studies.transfer_controls import ExplorationLog, disc_rewards, learn_fqi, pattern_rewards, unrelated_goals
 
 __all__ = ["explore_job"]
@@ -24,8 +28,11 @@ def explore_job(cfg: dict) -> dict:
 
     The actions and every rng draw are the same whatever ``source_learner``: both learners
     see the same stream.  With the ``unrelated_kb`` control, tasks of random goals far from
-    every goal of the layout are learned too, by the same learner (own rng stream).
+    every goal of the layout are learned too, by the same learner (own rng stream).  With an
+    SF strategy, the result also holds the sources' ψ (``sf_*``) and the job's wall time
+    (``explore_wall_s``); the online learner then keeps the log too (no rng draw depends on it).
     """
+    t0 = time.perf_counter()
     c = RobotStudyConfig.from_dict(cfg)
     n = c.steps(c.explore_s)
     env = make_env(c, None, n)
@@ -41,7 +48,8 @@ def explore_job(cfg: dict) -> dict:
                if with_unrelated else np.zeros((0, 2)))
     learner_u = (make_learner(1, len(goals_u), A, F, c.qlambda, np.random.default_rng([c.seed, 5]))
                  if with_unrelated and online else None)
-    log = None if online else ExplorationLog(F)
+    with_sf = any(s in SFQL for s in c.strategies)
+    log = None if online and not with_sf else ExplorationLog(F)
     patterns = np.zeros((0, len(info["env_bits"])))
     seen_at = []  # (x, y, task index) where a task's pattern was present, for the map
     phi = info["features"][None]
@@ -71,6 +79,7 @@ def explore_job(cfg: dict) -> dict:
             log.add(int(a[0]), info)
         phi = phi_next
     env.close()
+    layout = env.layout
     out = {"patterns": patterns, "seen_at": np.array(seen_at).reshape(-1, 3), "n_clusters": clusters.n_clusters,
            "steps": n, "unrelated_goals": goals_u}
     if online:
@@ -78,7 +87,7 @@ def explore_job(cfg: dict) -> dict:
         out["weights"] = learner.W[0].reshape(learner.T, A * F)  # (0, A·F) when no task was discovered
         out["weights_unrelated"] = (learner_u.W[0].reshape(len(goals_u), A * F) if learner_u is not None
                                     else np.zeros((0, A * F)))
-        return out
+        return _with_sf(out, c, layout, patterns, log, t0) if with_sf else out
     phi_log, acts, bits, bads, xy, phi_next_log = log.arrays()
     R = pattern_rewards(bits, bads, patterns)  # (N, T): every task on every transition, also before its discovery
     if len(goals_u):
@@ -88,4 +97,14 @@ def explore_job(cfg: dict) -> dict:
                   else (np.zeros((0, A * F)), {"seconds": 0.0}))
     out["weights"], out["weights_unrelated"] = W_all[:len(patterns)], W_all[len(patterns):]
     out["fqi_seconds"], out["fqi_iterations"] = fit["seconds"], fit.get("iterations", 0)
+    return _with_sf(out, c, layout, patterns, log, t0) if with_sf else out
+
+
+def _with_sf(out: dict, c: RobotStudyConfig, layout, patterns, log: ExplorationLog, t0: float) -> dict:
+    """``out`` plus the sources' successor features fitted to the log, and the job's wall time."""
+    from evobot_sim.studies.robot_sfql import source_successor_features
+
+    out["explore_wall_s"] = time.perf_counter() - t0  # driving, clustering and the sources' learning; not the ψ fit
+    if len(patterns):
+        out.update(source_successor_features(c, layout, patterns, out["weights"], log.arrays()))
     return out

@@ -231,6 +231,13 @@ def _target_jobs(cfg: RobotStudyConfig, out: Path, kb_path: Path, explored: dict
         kb_u.build(W_u)
         kbs["unrelated_kb"] = out / "knowledge_base_unrelated.npz"
         kb_u.save(kbs["unrelated_kb"])
+    from evobot_sim.studies.robot_config import SFQL
+
+    if any(s in SFQL for s in cfg.strategies):  # issue 18: the sources' successor features from step 1
+        from evobot_sim.studies.robot_sfql import write_source_sf
+
+        write_source_sf(out / "successor_features.npz", explored, names, cfg.targets, fingerprint, cfg.qlambda.gamma)
+        kbs.update({s: out / "successor_features.npz" for s in cfg.strategies if s in SFQL})
     jobs = []
     for s in cfg.strategies:
         for src in (range(len(names)) if s == "fixed_source" else [-1]):

@@ -20,7 +20,7 @@ from agents.exploration import EpsilonGreedy, SOMAdvice
 from agents.knowledge_base import KnowledgeBase
 from agents.qlearning import make_learner
 
-from evobot_sim.studies.robot_config import ADVISED, STRATEGIES, ZERO_INIT, RobotStudyConfig, make_env
+from evobot_sim.studies.robot_config import ADVISED, SFQL, STRATEGIES, ZERO_INIT, RobotStudyConfig, make_env
 from evobot_sim.studies.transfer_controls import FixedNodes
 
 __all__ = ["target_job"]
@@ -54,8 +54,14 @@ def target_job(cfg: dict, strategy: str, run: int, kb_path: str, kb_sha: str, so
     ``kb_path``: the knowledge base advice consults (the unrelated one for ``unrelated_kb``;
     for ``fixed_source`` the study's ``source_weights.npz``, whose row ``source`` becomes a
     one-node knowledge base).  Advised runs also record the winner and its cosine at every
-    advised step (``trace_winner`` / ``trace_cos``, -1 / NaN elsewhere).
+    advised step (``trace_winner`` / ``trace_cos``, -1 / NaN elsewhere).  The SF arms
+    (``sfql``, ``sfql_oracle_w``; ``kb_path``: the sources' successor features) run in
+    :func:`evobot_sim.studies.robot_sfql.sfql_target_job`.
     """
+    if strategy in SFQL:
+        from evobot_sim.studies.robot_sfql import sfql_target_job
+
+        return sfql_target_job(cfg, strategy, run, kb_path)
     c = RobotStudyConfig.from_dict(cfg)
     if strategy == "fixed_source":
         with np.load(kb_path, allow_pickle=False) as z:
