@@ -32,8 +32,8 @@ Solvers (the design Φ_a is fixed, only y changes):
 No LSTDQ / LSPI (Lagoudakis & Parr 2003): a dense (A·F)² system per task and policy (4015²
 for the paper's 803 features), and where both converge its fixed point Q = Π T* Q is FQI's.
 
-Measured (:func:`benchmark`: random walk in the unit square, k offset tilings padded to F,
-A = 5, T = 4 goal discs (+100 terminal, −10 a step), γ = 0.9, ridge 1e-3, 100 iterations,
+Measured (:func:`agents.batch_q_bench.benchmark`: random walk in the unit square, k offset tilings
+padded to F, A = 5, T = 4 goal discs (+100 terminal, −10 a step), γ = 0.9, ridge 1e-3, 100 iterations,
 no early stop; 2-core Xeon 2.0 GHz shared with other jobs, 3 runs each, load average 1.4–2.5)::
 
     N       F      k  solver  OPENBLAS_NUM_THREADS=1        default (2) BLAS threads
@@ -57,7 +57,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SparseRows", "FQIConfig", "FQILog", "PerActionRidge", "fitted_q_iteration", "benchmark"]
+__all__ = ["SparseRows", "FQIConfig", "FQILog", "PerActionRidge", "fitted_q_iteration"]
 
 _TINY = 1e-300  # |w| below this is flushed to 0 (no subnormal slowdowns)
 
@@ -376,34 +376,3 @@ def fitted_q_iteration(phi, a, r, phi_next, done, n_actions: int,
     log = FQILog(len(deltas), converged, tuple(deltas), tuple(clipped), tuple(cg_its), fits.solver,
                  setup, time.perf_counter() - t0)
     return np.ascontiguousarray(X.transpose(2, 0, 1)), log
-
-
-def _random_walk_data(N: int, F: int, k: int, A: int = 5, T: int = 4, seed: int = 0):
-    """Benchmark log: random walk in [0, 1]² (reflecting walls), k offset tilings padded to F features."""
-    rng = np.random.default_rng(seed)
-    a = rng.integers(0, A, N)
-    steps = 0.03 * np.array([(0, 1), (1, 0), (0, -1), (-1, 0), (0, 0)])[a % 5] + 0.005 * rng.standard_normal((N, 2))
-    pos = np.full((N + 1, 2), 0.5)
-    for i in range(N):
-        pos[i + 1] = 1.0 - np.abs(1.0 - np.abs(pos[i] + steps[i]))
-    side = int(np.sqrt(F // k))
-    cell = np.minimum((pos[:, None, :] * (side - 1) + np.arange(k)[None, :, None] / k).astype(int), side - 1)
-    feats = SparseRows(np.arange(k) * side * side + cell[..., 0] * side + cell[..., 1], np.ones((N + 1, k)), F)
-    goals = np.array([(0.2, 0.2), (0.8, 0.2), (0.2, 0.8), (0.8, 0.8)])[np.arange(T) % 4]
-    done = (np.linalg.norm(pos[1:, None, :] - goals[None], axis=2) < 0.08).astype(float)
-    return feats.take(slice(0, N)), a, np.where(done > 0, 100.0, -10.0), feats.take(slice(1, None)), done
-
-
-def benchmark(cases=((10_800, 803, 6), (43_200, 803, 6), (10_800, 7_747, 11)), n_iter: int = 100) -> list[dict]:
-    """Time ``n_iter`` FQI iterations (no early stop; A = 5, T = 4) on :func:`_random_walk_data`."""
-    out = []
-    for N, F, k in cases:
-        _, log = fitted_q_iteration(*_random_walk_data(N, F, k), 5, FQIConfig(n_iter=n_iter, tol=0.0))
-        out.append(dict(N=N, F=F, k=k, solver=log.solver, seconds=round(log.seconds, 3),
-                        setup=round(log.setup_seconds, 3), cg_iterations=sum(log.cg_iterations)))
-        print(out[-1], flush=True)
-    return out
-
-
-if __name__ == "__main__":
-    benchmark()
