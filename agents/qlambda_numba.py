@@ -54,7 +54,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["TRACE_FLOOR", "SparseTraces", "greedy_batch", "q_active", "qlambda_step", "traces_clear"]
+__all__ = ["TRACE_FLOOR", "SparseTraces", "drop_trace", "greedy_batch", "q_active", "qlambda_step", "traces_clear"]
 
 #: traces at or below this are set to exactly 0 (dropped); see the module docstring
 TRACE_FLOOR = 1e-30
@@ -151,6 +151,19 @@ def q_active(W, b, act, n_act, out_row):
 
 
 @njit(cache=True)
+def drop_trace(b, s, slot, idx, val, n):
+    """Remove entry ``s`` of agent ``b``'s sparse trace list (swap with the last entry; ``slot`` maps back)."""
+    last = n[b] - 1
+    slot[b, idx[b, s]] = -1
+    if s != last:
+        jl = idx[b, last]
+        idx[b, s] = jl
+        val[b, s] = val[b, last]
+        slot[b, jl] = s
+    n[b] = last
+
+
+@njit(cache=True)
 def qlambda_step(W, b, a, act, n_act, q_s, q_next, reward, terminal, alpha, gamma, gl, cut_traces, step_cap,
                  accumulating, trace_floor, slot, idx, val, n):
     """One Q(λ) update of agent ``b`` (W (B, A, F), sparse traces); returns δ.
@@ -201,14 +214,7 @@ def qlambda_step(W, b, a, act, n_act, q_s, q_next, reward, terminal, alpha, gamm
         Wb[j] += val[b, s] * step
         v = val[b, s] * decay
         if v <= trace_floor and v >= -trace_floor:
-            last = n[b] - 1
-            slot[b, j] = -1
-            if s != last:
-                jl = idx[b, last]
-                idx[b, s] = jl
-                val[b, s] = val[b, last]
-                slot[b, jl] = s
-            n[b] = last
+            drop_trace(b, s, slot, idx, val, n)
         else:
             val[b, s] = v
         s -= 1

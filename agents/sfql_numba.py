@@ -51,7 +51,7 @@ import os
 import numpy as np
 from numba import njit, types
 
-from .qlambda_numba import TRACE_FLOOR
+from .qlambda_numba import TRACE_FLOOR, drop_trace
 
 __all__ = ["HAVE_LAPACK", "TRACE_FLOOR", "from_kernel_layout", "gpi_values", "lstsq_update", "npy_dot",
            "numpy_lapack_path", "reward_features_into", "seq_dot", "sfql_update", "to_kernel_layout"]
@@ -326,14 +326,7 @@ def sfql_update(theta, w, lanes, G, h, w_src, term_src, b, a, act_s, n_s, act_n,
                     th[r0 + k] += ae * delta[k]
                 v = val[b, s] * decay
                 if v <= trace_floor and v >= -trace_floor:
-                    last = n_tr[b] - 1
-                    slot[b, j] = -1
-                    if s != last:
-                        jl = idx[b, last]
-                        idx[b, s] = jl
-                        val[b, s] = val[b, last]
-                        slot[b, jl] = s
-                    n_tr[b] = last
+                    drop_trace(b, s, slot, idx, val, n_tr)
                 else:
                     val[b, s] = v
                 s -= 1

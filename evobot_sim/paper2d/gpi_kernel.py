@@ -21,7 +21,7 @@ from numba import njit
 
 from agents.qlambda_numba import greedy_batch
 
-from evobot_sim.paper2d.world_kernel import world_step
+from evobot_sim.paper2d.world_kernel import rollout_starts, world_step
 
 __all__ = ["evaluate_gpi_compiled"]
 
@@ -59,24 +59,7 @@ def _evaluate_gpi(rows, env_rows, F, J, n_env, onehot, low, scale, top, offset, 
     """The rollouts of :func:`evaluate_gpi_compiled`: each rollout's return (R·n_starts,)."""
     N = R * n_starts
     A = rows.shape[1]
-    S = centers.shape[0]
-    pos = np.empty((N, 2))
-    for i in range(N):  # rng.uniform(free_lo, free_hi, size=(N, 2)): low + (high - low)·u, row-major
-        for d in range(2):
-            pos[i, d] = free_lo[d] + (free_hi[d] - free_lo[d]) * rng.random()
-    bits = np.zeros((N, S))
-    n_req = np.empty(N)
-    for i in range(N):
-        c = 0.0
-        for s in range(S):
-            c += req[i, s]
-        n_req[i] = c - 0.5
-        for s in range(S):
-            dx = pos[i, 0] - centers[s, 0]
-            dy = pos[i, 1] - centers[s, 1]
-            d2 = dx * dx
-            d2 += dy * dy
-            bits[i, s] = 1.0 if d2 <= radii[s] * radii[s] else 0.0
+    pos, bits, n_req = rollout_starts(N, req, free_lo, free_hi, centers, radii, rng)
     live = np.arange(N)
     n_live = N
     ret = np.zeros(N)

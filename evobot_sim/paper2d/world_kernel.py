@@ -89,6 +89,29 @@ def world_step(pos, bits, b, a, moves, free_lo, free_hi, centers, radii, req, n_
 
 
 @njit(cache=True)
+def rollout_starts(N, req, free_lo, free_hi, centers, radii, rng):
+    """The evaluation's N random starts (the reference's draws, in its order): positions, stimulus bits, n_req − ½.
+
+    ``rng.uniform(free_lo, free_hi, size=(N, 2))`` = low + (high − low)·u, row-major; ``n_req[i]``
+    is the number of stimuli rollout i's goal requires, minus ½ (the goal test's threshold).
+    """
+    S = centers.shape[0]
+    pos = np.empty((N, 2))
+    for i in range(N):
+        for d in range(2):
+            pos[i, d] = free_lo[d] + (free_hi[d] - free_lo[d]) * rng.random()
+    bits = np.zeros((N, S))
+    n_req = np.empty(N)
+    for i in range(N):
+        c = 0.0
+        for s in range(S):
+            c += req[i, s]
+        n_req[i] = c - 0.5
+        _stimuli_at(pos, i, centers, radii, bits)
+    return pos, bits, n_req
+
+
+@njit(cache=True)
 def _stimuli_at(pos, i, centers, radii, bits):
     """bits[i, s] = 1 where rollout ``i`` lies within stimulus ``s``'s radius (the reference's test, same order)."""
     for s in range(centers.shape[0]):
@@ -164,19 +187,7 @@ def _evaluate(rows, env_rows, F, n_env, onehot, low, scale, top, offset, req, mo
     """The rollouts of :func:`evaluate_greedy_compiled`: returns each rollout's return (R·n_starts,)."""
     N = R * n_starts
     A = rows.shape[1]
-    S = centers.shape[0]
-    pos = np.empty((N, 2))
-    for i in range(N):  # rng.uniform(free_lo, free_hi, size=(N, 2)): low + (high - low)·u, row-major
-        for d in range(2):
-            pos[i, d] = free_lo[d] + (free_hi[d] - free_lo[d]) * rng.random()
-    bits = np.zeros((N, S))
-    n_req = np.empty(N)
-    for i in range(N):
-        c = 0.0
-        for s in range(S):
-            c += req[i, s]
-        n_req[i] = c - 0.5
-        _stimuli_at(pos, i, centers, radii, bits)
+    pos, bits, n_req = rollout_starts(N, req, free_lo, free_hi, centers, radii, rng)
     live = np.arange(N)  # rollouts still running, in the reference's order
     n_live = N
     ret = np.zeros(N)
