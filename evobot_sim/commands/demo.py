@@ -72,7 +72,8 @@ def add_kb_rule_arguments(p) -> None:
     p.add_argument("--kb-rule", choices=RULES, default=None,
                    help="growth rule of the knowledge base: 'paper' (default: the paper's online update) or a "
                         "retentive rule ('vigilance', 'repair') that keeps every stored task >= --kb-rho; it acts "
-                        "where the KB receives tasks after its build (som_advice_kb_update, a growing --kb)")
+                        "where the KB receives tasks after its build (som_advice_kb_update, a growing --kb); a "
+                        "--kb file keeps the rule it was saved with")
     p.add_argument("--kb-rho", type=float, default=None, metavar="RHO",
                    help="vigilance of a retentive --kb-rule, in (0, 1] (default 0.95)")
 
