@@ -14,14 +14,13 @@ episode) the numpy evaluation would take longer than the compiled learning itsel
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from numba import njit
 
 from agents.qlambda_numba import greedy_batch
 
-from evobot_sim.paper2d.world_kernel import rollout_starts, world_step
+from evobot_sim.paper2d.world_kernel import active_features, rollout_starts, world_step
 
 __all__ = ["evaluate_gpi_compiled"]
 
@@ -70,19 +69,7 @@ def _evaluate_gpi(rows, env_rows, F, J, n_env, onehot, low, scale, top, offset, 
     for _ in range(horizon):
         for jj in range(n_live):
             i = live[jj]
-            if onehot:
-                na = 0
-                for d in range(low.shape[0]):
-                    k = int(math.floor((pos[i, d] - low[d]) * scale[d]))
-                    act[na] = min(max(k, 0), top[d]) + offset[d]
-                    na += 1
-            else:
-                cell = 0
-                for d in range(low.shape[0]):
-                    k = int(math.floor((pos[i, d] - low[d]) * scale[d]))
-                    cell += min(max(k, 0), top[d]) * offset[d]
-                act[0] = cell
-                na = 1
+            na = active_features(pos, bits, i, low, scale, top, offset, onehot, 0, act)  # the state rows only
             code = 0
             if n_env:
                 for s in range(n_env):

@@ -198,19 +198,7 @@ def _evaluate(rows, env_rows, F, n_env, onehot, low, scale, top, offset, req, mo
         for j in range(n_live):
             i = live[j]
             owner = i // n_starts
-            if onehot:
-                na = 0
-                for d in range(low.shape[0]):
-                    k = int(math.floor((pos[i, d] - low[d]) * scale[d]))
-                    act[na] = min(max(k, 0), top[d]) + offset[d]
-                    na += 1
-            else:
-                cell = 0
-                for d in range(low.shape[0]):
-                    k = int(math.floor((pos[i, d] - low[d]) * scale[d]))
-                    cell += min(max(k, 0), top[d]) * offset[d]
-                act[0] = cell
-                na = 1
+            na = active_features(pos, bits, i, low, scale, top, offset, onehot, 0, act)  # the state rows only
             for a in range(A):
                 v = rows[owner * F + act[0], a]
                 for m in range(1, na):
