@@ -54,7 +54,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["TRACE_FLOOR", "SparseTraces", "drop_trace", "greedy_batch", "q_active", "qlambda_step", "traces_clear"]
+__all__ = ["TRACE_FLOOR", "SparseTraces", "clear_traces_of", "drop_trace", "greedy_batch", "q_active", "qlambda_step", "traces_clear"]
 
 #: traces at or below this are set to exactly 0 (dropped); see the module docstring
 TRACE_FLOOR = 1e-30
@@ -93,7 +93,8 @@ def traces_clear(slot, idx, n, mask):
 
 
 @njit(cache=True)
-def _clear_one(slot, idx, n, b):
+def clear_traces_of(slot, idx, n, b):
+    """Empty agent ``b``'s sparse trace list (every entry's slot back to -1)."""
     for s in range(n[b]):
         slot[b, idx[b, s]] = -1
     n[b] = 0
@@ -185,7 +186,7 @@ def qlambda_step(W, b, a, act, n_act, q_s, q_next, reward, terminal, alpha, gamm
     delta = reward + gamma * qn - q_s[a]
     # Watkins: a non-greedy action cuts the trace
     if cut_traces and q_s[a] < qmax_s:
-        _clear_one(slot, idx, n, b)
+        clear_traces_of(slot, idx, n, b)
     # e[a, f] ← φ_f (= 1) at the active features (replacing; or += for accumulating)
     for i in range(n_act):
         j = a * F + act[i]

@@ -51,7 +51,7 @@ import os
 import numpy as np
 from numba import njit, types
 
-from .qlambda_numba import TRACE_FLOOR, drop_trace
+from .qlambda_numba import TRACE_FLOOR, clear_traces_of, drop_trace
 
 __all__ = ["HAVE_LAPACK", "TRACE_FLOOR", "from_kernel_layout", "gpi_values", "lstsq_update", "npy_dot",
            "numpy_lapack_path", "reward_features_into", "seq_dot", "sfql_update", "to_kernel_layout"]
@@ -304,9 +304,7 @@ def sfql_update(theta, w, lanes, G, h, w_src, term_src, b, a, act_s, n_s, act_n,
                     th[r0 + k] += a_eff * delta[k]
         else:
             if cut_traces and a != a_star:  # Watkins: a non-greedy action cuts the trace
-                for s in range(n_tr[b]):
-                    slot[b, idx[b, s]] = -1
-                n_tr[b] = 0
+                clear_traces_of(slot, idx, n_tr, b)
             for i in range(n_s):  # replacing traces e[a, f] ← 1
                 j = a * F + act_s[i]
                 s = slot[b, j]
