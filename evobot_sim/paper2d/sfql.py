@@ -8,7 +8,7 @@ evaluation as every other strategy:
     :class:`~evobot_sim.paper2d.nav.GoalNav` that also records each step's reward features
     φ(s, a, s′) (:class:`~agents.successor_features.RewardFeatures` of the discovered task
     patterns, with a "bump" event: a move that left the agent where it was).
-:class:`SFLearner`
+:class:`~agents.sfql_learner.SFLearner` (re-exported)
     the agent behind the learner interface ``learn`` drives (``q_task`` = the GPI values,
     ``update`` = one SFQL step).  ``weights(0)`` is lazy: indexing it gives the effective
     linear weights W_j = Θ_j·w (n, J, A, F) of the agents asked for.
@@ -36,6 +36,8 @@ import numpy as np
 from agents.episodes import learn
 from agents.exploration import EpsilonGreedy, greedy_actions
 from agents.qlearning import DivergenceError
+from agents.sfql_learner import SFLearner
+from agents.sfql_learner import sf_config as _sf_config
 from agents.successor_features import RewardFeatures, SFConfig, SFQLAgent
 
 from evobot_sim.paper2d.nav import BatchedEvaluation, EndMask, GoalNav
@@ -54,10 +56,8 @@ def reward_features(world: KinematicWorld2D, patterns) -> RewardFeatures:
 
 
 def sf_config(c, strategy: str) -> SFConfig:
-    """The SF learner at the study's Q(λ) settings (α, γ, λ, cut traces, step cap); w by strategy."""
-    q = c.qlambda
-    return SFConfig(alpha=q.alpha, gamma=q.gamma, lam=q.lam, cut_traces=q.cut_traces, step_cap=q.step_cap,
-                    variant="sfql", w_rule="oracle" if strategy == "sfql_oracle_w" else "lstsq")
+    """The SF learner at the study's Q(λ) settings (:func:`agents.sfql_learner.sf_config`); w by strategy."""
+    return _sf_config(c.qlambda, strategy == "sfql_oracle_w")
 
 
 class SFGoalNav(GoalNav):
@@ -75,37 +75,6 @@ class SFGoalNav(GoalNav):
         bumped = self._moving[actions] & (self.pos == old).all(axis=1)  # a bump leaves the agent where it was
         self.cumulant = self.rf(self.bits, bumped[:, None])
         return rewards, reached
-
-
-class _LazyWeights:
-    def __init__(self, agent: SFQLAgent):
-        self.agent = agent
-
-    def __getitem__(self, rows):
-        return self.agent.effective_weights(rows)
-
-
-class SFLearner:
-    """:class:`SFQLAgent` behind the learner interface of :func:`agents.episodes.learn` (one target task)."""
-
-    def __init__(self, agent: SFQLAgent, env: SFGoalNav):
-        self.agent, self.env = agent, env
-        self.config = agent.cfg  # learn() reads config.gamma
-
-    def q_task(self, phi, target):
-        return self.agent.q(phi)
-
-    def weights(self, target):
-        return _LazyWeights(self.agent)
-
-    def update(self, phi, actions, rewards, phi_next, reached, active=None):
-        self.agent.update(phi, actions, self.env.cumulant, rewards[:, 0], phi_next, reached[:, 0], active)
-
-    def reset_traces(self, mask=None):
-        self.agent.reset_traces(mask)
-
-    def check_finite(self):
-        self.agent.check_finite()
 
 
 def evaluate_gpi(world: KinematicWorld2D, W: np.ndarray, spec, patterns, rng, n_starts: int = 100,

@@ -53,6 +53,8 @@ import numpy as np
 from agents.batch_sf import fitted_sf_evaluation, greedy_next_actions
 from agents.episodes import learn
 from agents.exploration import EpsilonGreedy
+from agents.sfql_learner import SFLearner
+from agents.sfql_learner import sf_config as _sf_config
 from agents.successor_features import RewardFeatures, SFConfig, SFQLAgent, SuccessorFeatures
 from agents.successor_features_io import load_successor_features, save_successor_features
 
@@ -123,29 +125,8 @@ def write_source_sf(path: Path, explored: dict, names, targets, fingerprint: str
 
 
 def sf_config(c: RobotStudyConfig, strategy: str) -> SFConfig:
-    """The SF learner at the study's Q(λ) settings (α, γ, λ, cut traces, step cap); w by strategy (as in 2D)."""
-    q = c.qlambda
-    return SFConfig(alpha=q.alpha, gamma=q.gamma, lam=q.lam, cut_traces=q.cut_traces, step_cap=q.step_cap,
-                    variant="sfql", w_rule="oracle" if strategy == "sfql_oracle_w" else "lstsq")
-
-
-class _SFLearner:
-    """:class:`SFQLAgent` behind the learner interface of :func:`agents.episodes.learn` (one agent, one target)."""
-
-    def __init__(self, agent: SFQLAgent, task: "_SFRobotTask"):
-        self.agent, self.task, self.config = agent, task, agent.cfg  # learn() reads config.gamma
-
-    def q_task(self, phi, target):
-        return self.agent.q(phi)  # the GPI values max_j ψ_j(s, a)·w
-
-    def weights(self, target):
-        return None  # ε-greedy never reads them
-
-    def update(self, phi, actions, rewards, phi_next, reached, active=None):
-        self.agent.update(phi, actions, self.task.cumulant, rewards[:, 0], phi_next, reached[:, 0], active)
-
-    def reset_traces(self, mask=None):
-        self.agent.reset_traces(mask)
+    """The SF learner at the study's Q(λ) settings (:func:`agents.sfql_learner.sf_config`); w by strategy (as in 2D)."""
+    return _sf_config(c.qlambda, strategy == "sfql_oracle_w")
 
 
 class _SFRobotTask:
@@ -195,7 +176,7 @@ def sfql_target_job(cfg: dict, strategy: str, run: int, sf_path: str) -> dict:
         w_true = rf.weights(J + k)
         agent = SFQLAgent(src, 1, A, F, rf.d, J + k, scfg, w0=w_true if scfg.w_rule == "oracle" else None)
         task = _SFRobotTask(env, int(rng.integers(2**31)), rf, c.targets)
-        log = learn(task, _SFLearner(agent, task), 0, EpsilonGreedy(c.epsilon), n, rng, max_steps=n, step_budget=n)
+        log = learn(task, SFLearner(agent, task), 0, EpsilonGreedy(c.epsilon), n, rng, max_steps=n, step_budget=n)
         agent.check_finite()
         out["rewards"][k, :len(task.rewards)] = task.rewards
         env.close()
