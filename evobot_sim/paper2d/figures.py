@@ -44,7 +44,8 @@ _LABEL = {"epsilon_greedy": "ε-greedy", "som_advice": "SOM advice", "ppr": "PPR
           "som_advice_unrelated": "SOM advice, KB of tasks 2+3",
           "som_advice_never_cut": "SOM advice, never-cut traces",
           "epsilon_greedy_never_cut": "ε-greedy, never-cut traces",
-          "sfql": "SFQL (SF + GPI, w fitted)", "sfql_oracle_w": "SFQL, true w"}
+          "sfql": "SFQL (SF + GPI, w fitted)", "sfql_oracle_w": "SFQL, true w",
+          "gpi_advice": "GPI advice (ε-advice by GPI, w fitted)"}
 #: the short names of the comparisons in JSON keys
 _SHORT = {"epsilon_greedy": "egreedy", "greedy": "greedy", "ppr": "ppr"}
 

@@ -47,8 +47,11 @@ __all__ = ["PPRConfig", "fig_ppr", "ppr_results"]
 PPR_PAPER = ("ppr", "som_advice", "epsilon_greedy")
 #: new strategies go at the END (rng seeds use ``PPR_STRATEGIES.index``)
 PPR_STRATEGIES = PPR_PAPER + ("greedy",)
-#: with issue 18's SFQL strategies (``--sfql``); their seeds use their index here
-PPR_SF_STRATEGIES = PPR_STRATEGIES + ("sfql", "sfql_oracle_w")
+#: with issue 18's SFQL strategies (``--sfql``) and GPI advice (ε-advice by GPI over the sources'
+#: successor features: :class:`agents.gpi_advice.GPIAdvice`); their seeds use their index here
+PPR_SF_STRATEGIES = PPR_STRATEGIES + ("sfql", "sfql_oracle_w", "gpi_advice")
+#: the strategies that need the sources' successor features (figure 5's SF sources job)
+NEEDS_SF = sfql.SF_STRATEGIES + ("gpi_advice",)
 
 
 @dataclass(frozen=True)
@@ -124,14 +127,14 @@ def ppr_results(p: PPRConfig, out: Path, workers: int = 2, backend: str = "proce
     src = run_jobs([Job(_sources_job, {"cfg": p.to_dict()}, "sources")], out, 1, progress, "PPR sources", backend)[0]
     library = src["weights"].tolist()  # exact floats in JSON: the job key covers the library
     jobs = [Job(_target_job, {"cfg": p.to_dict(), "library": library, "strategy": s}, s) for s in p.strategies
-            if s not in sfql.SF_STRATEGIES]
+            if s not in NEEDS_SF]
     sf = None
-    if set(p.strategies) & set(sfql.SF_STRATEGIES):  # issue 18: the sources' successor features, same experience
+    if set(p.strategies) & set(NEEDS_SF):  # issue 18: the sources' successor features, same experience
         sf = run_jobs([Job(sfql_ppr.sources_job, {"cfg": p.to_dict()}, "SF sources")], out, 1, progress, "SF sources",
                       backend)[0]
         jobs += [Job(sfql_ppr.target_job, {"cfg": p.to_dict(), "theta": sf["theta"].tolist(), "w": sf["w"].tolist(),
                                            "strategy": s, "seed_index": PPR_SF_STRATEGIES.index(s)}, s)
-                 for s in p.strategies if s in sfql.SF_STRATEGIES]
+                 for s in p.strategies if s in NEEDS_SF]
         jobs.sort(key=lambda j: p.strategies.index(j.kwargs["strategy"]))
     res = run_jobs(jobs, out, workers, progress, "PPR target", backend)
     return src, dict(zip([j.kwargs["strategy"] for j in jobs], res)), sf

@@ -4,7 +4,9 @@
 (same seeds, same ε-greedy Q(λ), same evaluation: the library's weights come out bit for
 bit the same) while :class:`_TeeLearner` learns, off-policy from the same transitions, each
 source's successor features and reward weights.  :func:`target_job` runs the SFQL agents on
-the target with those sources (:func:`evobot_sim.paper2d.sfql.learn_target`).
+the target with those sources (:func:`evobot_sim.paper2d.sfql.learn_target`), or — ``gpi_advice`` —
+the target's Q(λ) learner as SOM advice's, whose ε-advice is GPI's action over those sources
+(:class:`agents.gpi_advice.GPIAdvice`).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import numpy as np
 
 from agents.episodes import learn
 from agents.exploration import EpsilonGreedy
+from agents.gpi_advice import GPIAdvice
 from agents.qlearning import ParallelQLambda
 from agents.successor_features import RewardModel, SFConfig, SuccessorFeatures, td_update
 
@@ -105,8 +108,28 @@ def target_job(cfg: dict, theta: list, w: list, strategy: str, seed_index: int) 
     target = np.repeat(allp[S][None], c.runs, axis=0)
     rng = np.random.default_rng([c.seed, 43, seed_index])
     eval_rng = np.random.default_rng([c.seed, 44, seed_index])
+    if strategy == "gpi_advice":
+        return _gpi_advice_job(c, world, spec, rf, target, src, rng, eval_rng)
     agent, log, before = learn_target(c, world, spec, rf, target, S, src, strategy, c.epsilon, rng, eval_rng)
     return {"evaluation": log.evaluation, "steps": log.steps, "reuse": log.reuse, "advice": log.advice,
             "returns": log.returns, "reached": log.reached, "advice_differs": log.advice_differs, "random": log.random,
             "evaluation_before": before, "gpi_source_share": agent.gpi_source_steps / np.maximum(log.steps.sum(axis=1), 1),
             "source_refinements": agent.source_updates}
+
+
+def _gpi_advice_job(c, world, spec, rf, target, src: SuccessorFeatures, rng, eval_rng) -> dict:
+    """The target learned as by SOM advice (Q(λ), the same evaluation), its ε-advice by GPI over ``src``.
+
+    ``advised_by`` (runs, S): advised steps won by each source (:class:`agents.gpi_advice.GPIAdvice`).
+    """
+    B = len(target)
+    q = ParallelQLambda(B, 1, world.n_actions, spec.n_features, c.qlambda, rng)
+    env = SFGoalNav(world, spec, target, B, rf)
+    explore = GPIAdvice(src, c.epsilon, cumulant=lambda: env.cumulant)
+    rec = EndMask(explore)
+    evaluate = DeferredEvaluation(c, world, spec, target, eval_rng, rec)
+    log = learn(env, q, 0, rec, c.episodes, rng, max_steps=c.max_steps, evaluate=evaluate, progress=report_progress)
+    q.check_finite()
+    return {"evaluation": evaluate.flush(), "steps": log.steps, "reuse": log.reuse, "advice": log.advice,
+            "returns": log.returns, "reached": log.reached, "advice_differs": log.advice_differs, "random": log.random,
+            "advised_by": explore.advised_by.copy(), "w": explore.w.copy()}

@@ -10,14 +10,18 @@ same folder with the same config shares them):
 ``library``
     figure 5's setting: the sources (tasks 1–4) learned once with ε-greedy Q(λ); PPR reuses
     their policies, SOM advice a GSOM of their weights, SFQL their successor features learned
-    off-policy from the same experience.
+    off-policy from the same experience, and GPI advice (:class:`agents.gpi_advice.GPIAdvice`)
+    those successor features for SOM advice's ε-advice: SOM advice's control with GPI's choice,
+    to tell apart what SFQL gains by choosing its source per state from what it gains by
+    following it on every step.  (Not in the sequential setting: its Q-learned tasks have no ψ.)
 
 Per strategy and per run: **jump-start** — the greedy evaluation before learning (the
 initial weights; for SFQL the GPI policy of the sources with the target's initial w and
 ψ) and after the first episode; **AUC** — the mean evaluation over episodes (the paper's
 statistic); **online** — the mean return of the learning episodes; **steps** per episode
 and the **share of capped** episodes.  For each SFQL variant minus every other strategy:
-the difference of the means with a 95% Welch t interval (the runs are independent).
+the difference of the means with a 95% Welch t interval (the runs are independent); the
+same for GPI advice.
 
 "Before learning" of a Q-learner does not depend on its strategy: every Q strategy starts
 from uniform-[0, 1) weights, and its greedy evaluation before the first episode is that of
@@ -48,6 +52,8 @@ __all__ = ["fig_sfql", "SEQUENCE_STRATEGIES", "METRICS"]
 SEQUENCE_STRATEGIES = ("epsilon_greedy", "som_advice", "greedy", "sfql", "sfql_oracle_w")
 _KEYS = ("evaluation", "returns", "steps", "reached", "evaluation_before", "gpi_source_share")
 METRICS = ("before", "after_first", "auc", "online", "steps_per_episode", "share_capped")
+#: the strategies whose differences to every other are tabulated: SFQL's two, and GPI advice (library only)
+COMPARED = SF_STRATEGIES + ("gpi_advice",)
 
 
 def _q_before(c: Paper2DConfig, task: str) -> np.ndarray:
@@ -73,7 +79,7 @@ def _table(runs: dict) -> tuple[dict, list]:
     for s, r in runs.items():
         stats[s] = {k: dict(zip(("mean", "ci95"), (round(v, 3) for v in mean_ci95(r[k])))) for k in METRICS}
         stats[s]["n_runs"] = int(len(r["auc"]))
-        for sf in SF_STRATEGIES:
+        for sf in COMPARED:
             if sf in runs and s != sf:
                 d = {}
                 for k in METRICS:
