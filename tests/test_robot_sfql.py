@@ -140,7 +140,7 @@ def test_batch_psi_refuses_bad_input_naming_it():
 # ---------------------------------------------------------------- the robot study's sfql arms
 TINY = replace(RobotStudyConfig(), explore_s=200.0, runs=2, run_s=15.0, physics="fast", targets=("T1", "T2"),
                source_starts=2, source_horizon_s=5.0, arena_poses=300, source_learner="fqi",
-               strategies=("epsilon_greedy", "sfql", "sfql_oracle_w"))
+               strategies=("epsilon_greedy", "sfql", "sfql_oracle_w", "gpi_advice"))
 
 
 @pytest.fixture(scope="module")
@@ -168,13 +168,33 @@ def test_the_oracle_arm_keeps_the_true_w_and_lstsq_fits_the_observed_rewards(sfq
     out, _ = sfql_study
     from evobot_sim.runner import _load
 
-    res = [r for r in (_load(p) for p in sorted((out / "jobs").glob("*.npz"))) if r and "w_final" in r]
+    res = [r for r in (_load(p) for p in sorted((out / "jobs").glob("*.npz")))
+           if r and "w_final" in r and "advised_by" not in r]  # the two SFQL arms (not gpi_advice)
     assert len(res) == 2 * TINY.runs
     oracle = [r for r in res if np.array_equal(r["w_final"], r["w_true"])]
     assert len(oracle) == TINY.runs  # sfql_oracle_w; the lstsq arm's w moved away from the truth somewhere
     for r in res:
         w_true = r["w_true"][0]
         assert w_true[-1] == -10.0  # the constant: the step cost
+
+
+def test_the_gpi_advice_arm_advises_on_its_share_and_fits_the_step_cost(sfql_study):
+    """gpi_advice: Q(λ) with ε-advice by GPI — every advised step is credited to a source, w learns the −10 step."""
+    out, s = sfql_study
+    from evobot_sim.runner import _load
+
+    res = [r for r in (_load(p) for p in sorted((out / "jobs").glob("*.npz"))) if r and "advised_by" in r]
+    assert len(res) == TINY.runs
+    n = TINY.steps(TINY.run_s)
+    rf = reward_features(np.zeros((len(s["source_tasks"]), 3)), len(TINY.targets))
+    plain = rf(np.zeros((1, 3 + len(TINY.targets))), np.zeros((1, 1), bool))[0]  # no goal, nothing close
+    for r in res:
+        advised = r["advised_by"].sum(axis=1)
+        np.testing.assert_allclose(advised / r["steps"], r["advice_share"])
+        assert (r["steps"] == n).all() and (np.abs(advised / n - TINY.epsilon) < 0.25).all()
+        for k in range(len(TINY.targets)):
+            assert plain @ r["w_final"][k] == pytest.approx(-10.0, abs=0.5)
+    assert "gpi_advice" in s["transfer"]["differences"] and s["results"]["T2"]["gpi_advice"]["steps_per_run"] == n
 
 
 def test_sfql_results_do_not_depend_on_the_worker_count(sfql_study, tmp_path):
@@ -202,5 +222,5 @@ def test_with_the_online_learner_sfql_keeps_the_log_without_changing_the_sources
 
 
 def test_the_sf_strategies_are_appended():
-    assert STRATEGIES[-2:] == ("sfql", "sfql_oracle_w")
+    assert STRATEGIES[-3:] == ("sfql", "sfql_oracle_w", "gpi_advice")
     assert STRATEGIES.index("som_advice_td") == 8  # the earlier arms keep their rng seeds

@@ -13,6 +13,7 @@ from agents.similarity import cosine_to_rows
 from evobot_sim import plots
 from evobot_sim.results import mean_ci95, versions, write_csv
 from evobot_sim.results import write_summary as _write_summary
+from evobot_sim.studies.robot_config import SFQL
 from evobot_sim.studies.transfer_verdicts import transfer_verdicts
 
 PAPER = ("Paper (Fig. of robot results): all average returns are negative; SOM-based exploration "
@@ -141,7 +142,7 @@ def write_report(cfg, out: Path, layout, names, explored, kb, jobs, results) -> 
     seen_counts = {name: int((seen[:, 2] == k).sum()) for k, name in enumerate(names)}
     transfer = transfer_verdicts(cfg, out, layout, names, explored, kb, strategies, by)
     extra = {}
-    if any(s in ("sfql", "sfql_oracle_w") for s in strategies):  # issue 18: jump-start and the psi fit's time
+    if any(s in SFQL for s in strategies):  # issue 18: jump-start and the psi fit's time
         from evobot_sim.studies.robot_sfql import sfql_report
 
         extra["sfql"] = sfql_report(cfg, out, strategies, by, explored)

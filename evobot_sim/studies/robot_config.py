@@ -25,14 +25,15 @@ STRATEGIES = ("epsilon_greedy", "som_advice", "som_advice_kb_update", "greedy",
               "epsilon_greedy_zero", "som_advice_zero",
               # issue 15's controls (transfer_controls.py) and the TD-selected advice (agents/advice_selection.py)
               "fixed_source", "unrelated_kb", "som_advice_td",
-              # issue 18: successor features + GPI (robot_sfql.py); *_oracle_w: the target's true reward weights
-              "sfql", "sfql_oracle_w")
+              # issue 18: successor features + GPI (robot_sfql.py); *_oracle_w: the target's true reward weights;
+              # gpi_advice: SOM advice's ε-advice chosen by GPI over the sources' ψ (agents/gpi_advice.py)
+              "sfql", "sfql_oracle_w", "gpi_advice")
 SOURCE_LEARNERS = ("online", "fqi")
 DEFAULT_STRATEGIES = STRATEGIES[:4]
 ADVISED = ("som_advice", "som_advice_kb_update", "som_advice_zero", "fixed_source", "unrelated_kb", "som_advice_td")
 CONTROLS = ("fixed_source", "unrelated_kb")  # need more than the study's knowledge base
 ZERO_INIT = ("epsilon_greedy_zero", "som_advice_zero")
-SFQL = ("sfql", "sfql_oracle_w")  # need the sources' successor features from step 1 (robot_sfql.py)
+SFQL = ("sfql", "sfql_oracle_w", "gpi_advice")  # need the sources' successor features from step 1 (robot_sfql.py)
 
 
 @dataclass(frozen=True)

@@ -32,6 +32,11 @@ The target arms (:func:`sfql_target_job`)
     ``run_s`` per target, rng (seed, 3, STRATEGIES.index, run), a fresh world per target.
     ``advice_share`` is the share of steps whose GPI maximum was won by a *source* policy
     (SFQL's analogue of an advised step); ``winner_cos`` is NaN (no SOM).
+    ``gpi_advice``: the target learned as by SOM advice (the study's Q(λ) learner, the same
+    draws), its ε-advice the GPI action over the sources' ψ under the target's w fitted
+    online (:class:`agents.gpi_advice.GPIAdvice`): SOM advice's control with GPI's choice of
+    source, per state and informed by the target's observed rewards.  ``advice_share`` is
+    its advised share; ``advised_by`` (T, J) counts the advised steps each source won.
 
 The report (:func:`sfql_report`) adds ``sfql.csv``: every SF arm minus every other arm in
 return, goals, penalised steps and the **jump-start** — the sum of the target's rewards
@@ -53,6 +58,8 @@ import numpy as np
 from agents.batch_sf import fitted_sf_evaluation, greedy_next_actions
 from agents.episodes import learn
 from agents.exploration import EpsilonGreedy
+from agents.gpi_advice import GPIAdvice
+from agents.qlearning import make_learner
 from agents.sfql_learner import SFLearner
 from agents.sfql_learner import sf_config as _sf_config
 from agents.successor_features import RewardFeatures, SFConfig, SFQLAgent, SuccessorFeatures
@@ -65,7 +72,7 @@ __all__ = ["JUMPSTART_S", "goal_bits", "reward_features", "source_successor_feat
            "sfql_target_job", "sfql_report", "write_sfql_figure"]
 
 JUMPSTART_S = 60.0
-_COLOURS = {"sfql": "tab:red", "sfql_oracle_w": "tab:pink"}  # beside plots.COLOURS
+_COLOURS = {"sfql": "tab:red", "sfql_oracle_w": "tab:pink", "gpi_advice": "tab:olive"}  # beside plots.COLOURS
 GOAL_REWARD, STEP_REWARD = 100.0, -10.0  # evobot_sim.envs.evobot's (Section 4.2)
 
 
@@ -167,6 +174,8 @@ def sfql_target_job(cfg: dict, strategy: str, run: int, sf_path: str) -> dict:
            "steps": np.zeros(T, np.int64), "curve": np.full((T, n), np.nan), "rewards": np.full((T, n), np.nan),
            "kb_nodes": np.full(T, J, np.int64), "source_refinements": np.zeros(T, np.int64),
            "w_final": np.zeros((T, rf.d)), "w_true": np.zeros((T, rf.d))}
+    if strategy == "gpi_advice":
+        return _gpi_advice_job(c, src, rf, out, n, rng, sf_path)
     scfg = sf_config(c, strategy)
     for k, target in enumerate(c.targets):
         env = make_env(c, target, n)
@@ -186,6 +195,34 @@ def sfql_target_job(cfg: dict, strategy: str, run: int, sf_path: str) -> dict:
         out["advice_share"][k] = agent.gpi_source_steps[0] / max(1, steps)
         out["source_refinements"][k] = agent.source_updates[0]
         out["w_final"][k], out["w_true"][k] = agent.w[0], w_true
+        ends, cum = np.cumsum(log.steps[0, used]), np.cumsum(log.returns[0, used])
+        out["curve"][k] = np.interp(np.arange(1, n + 1), ends, cum, left=np.nan)
+    return out
+
+
+def _gpi_advice_job(c: RobotStudyConfig, src: SuccessorFeatures, rf: RewardFeatures, out: dict, n: int, rng,
+                    sf_path: str) -> dict:
+    """``gpi_advice``'s T1..T3: :mod:`evobot_sim.studies.target_runs`' Q(λ) arm with :class:`GPIAdvice` as exploration."""
+    J = src.n_policies
+    out["advised_by"] = np.zeros((len(c.targets), J), np.int64)
+    for k, target in enumerate(c.targets):
+        env = make_env(c, target, n)
+        F, A = env.feature_spec.n_features, env.action_space.n
+        if src.theta.shape[1:3] != (A, F) or src.theta.shape[3] != rf.d:
+            raise ValueError(f"{sf_path}: holds psi of shape {src.theta.shape[1:]}, the study needs {(A, F, rf.d)}")
+        learner = make_learner(1, 1, A, F, c.qlambda, rng)  # the draws of target_runs: weights, then the task seed
+        task = _SFRobotTask(env, int(rng.integers(2**31)), rf, c.targets)
+        explore = GPIAdvice(src, c.epsilon, cumulant=lambda: task.cumulant)
+        log = learn(task, learner, 0, explore, n, rng, max_steps=n, step_budget=n)
+        learner.check_finite()
+        out["rewards"][k, :len(task.rewards)] = task.rewards
+        env.close()
+        used = log.steps[0] > 0
+        steps = int(log.steps[0].sum())
+        out["return"][k], out["goals"][k], out["steps"][k] = log.returns[0, used].sum(), int(log.reached[0, used].sum()), steps
+        out["advice_share"][k] = log.advice[0].sum() / max(1, steps)
+        out["advised_by"][k] = explore.advised_by[0]
+        out["w_final"][k], out["w_true"][k] = explore.w[0], rf.weights(J + k)
         ends, cum = np.cumsum(log.steps[0, used]), np.cumsum(log.returns[0, used])
         out["curve"][k] = np.interp(np.arange(1, n + 1), ends, cum, left=np.nan)
     return out
