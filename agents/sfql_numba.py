@@ -191,7 +191,7 @@ def from_kernel_layout(theta_k: np.ndarray, out: np.ndarray, rows=None) -> None:
 
 @njit(cache=True)
 def reward_features_into(bits, b, req, n_req, bumped, out):
-    """φ(s, a, s′) of :class:`agents.successor_features.RewardFeatures` with one event ("bump") into ``out`` (d,).
+    """φ(s, a, s′) of :class:`agents.reward_features.RewardFeatures` with one event ("bump") into ``out`` (d,).
 
     ``bits[b]`` the stimulus bits of s′, ``req`` (K, S) the 0/1 task patterns, ``n_req`` (K,)
     their bit counts − 0.5: φ = [g_1..g_K, g_k·bump, bump, 1].

@@ -8,7 +8,8 @@ import pytest
 from agents.exploration import ADVICE, GREEDY, SOMAdvice
 from agents.gpi_advice import GPIAdvice
 from agents.knowledge_base import KnowledgeBase
-from agents.successor_features import RewardFeatures, SuccessorFeatures
+from agents.reward_features import RewardFeatures
+from agents.successor_features import SuccessorFeatures
 from evobot_sim.paper2d.study import Paper2DConfig
 
 TINY = replace(Paper2DConfig(), runs=2, episodes=3, runs_per_job=1, max_steps=150, eval_starts=10, eval_horizon=30,

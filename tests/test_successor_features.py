@@ -5,7 +5,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from agents.successor_features import (RewardFeatures, RewardModel, SFConfig, SFQLAgent, SuccessorFeatures,
+from agents.reward_features import RewardFeatures
+from agents.successor_features import (RewardModel, SFConfig, SFQLAgent, SuccessorFeatures,
                                        active_rows, gpi)
 from agents.successor_features_io import SuccessorFeaturesError, load_successor_features, save_successor_features
 from evobot_sim.paper2d.sfql import SFGoalNav, evaluate_gpi, reward_features

@@ -6,7 +6,7 @@ evaluation as every other strategy:
 
 :class:`SFGoalNav`
     :class:`~evobot_sim.paper2d.nav.GoalNav` that also records each step's reward features
-    φ(s, a, s′) (:class:`~agents.successor_features.RewardFeatures` of the discovered task
+    φ(s, a, s′) (:class:`~agents.reward_features.RewardFeatures` of the discovered task
     patterns, with a "bump" event: a move that left the agent where it was).
 :class:`~agents.sfql_learner.SFLearner` (re-exported)
     the agent behind the learner interface ``learn`` drives (``q_task`` = the GPI values,
@@ -38,7 +38,8 @@ from agents.exploration import EpsilonGreedy, greedy_actions
 from agents.qlearning import DivergenceError
 from agents.sfql_learner import SFLearner
 from agents.sfql_learner import sf_config as _sf_config
-from agents.successor_features import RewardFeatures, SFConfig, SFQLAgent
+from agents.reward_features import RewardFeatures
+from agents.successor_features import SFConfig, SFQLAgent
 
 from evobot_sim.paper2d.nav import BatchedEvaluation, EndMask, GoalNav
 from evobot_sim.paper2d.world import KinematicWorld2D, _SparseLinearQ

@@ -62,7 +62,8 @@ from agents.gpi_advice import GPIAdvice
 from agents.qlearning import make_learner
 from agents.sfql_learner import SFLearner
 from agents.sfql_learner import sf_config as _sf_config
-from agents.successor_features import RewardFeatures, SFConfig, SFQLAgent, SuccessorFeatures
+from agents.reward_features import RewardFeatures
+from agents.successor_features import SFConfig, SFQLAgent, SuccessorFeatures
 from agents.successor_features_io import load_successor_features, save_successor_features
 
 from evobot_sim.robot.gating import CLOSE_PENALTY
