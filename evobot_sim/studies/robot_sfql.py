@@ -180,25 +180,37 @@ def sfql_target_job(cfg: dict, strategy: str, run: int, sf_path: str) -> dict:
     scfg = sf_config(c, strategy)
     for k, target in enumerate(c.targets):
         env = make_env(c, target, n)
-        F, A = env.feature_spec.n_features, env.action_space.n
-        if src.theta.shape[1:3] != (A, F) or src.theta.shape[3] != rf.d:
-            raise ValueError(f"{sf_path}: holds psi of shape {src.theta.shape[1:]}, the study needs {(A, F, rf.d)}")
+        F, A = _check_shape(src, env, rf, sf_path)
         w_true = rf.weights(J + k)
         agent = SFQLAgent(src, 1, A, F, rf.d, J + k, scfg, w0=w_true if scfg.w_rule == "oracle" else None)
         task = _SFRobotTask(env, int(rng.integers(2**31)), rf, c.targets)
         log = learn(task, SFLearner(agent, task), 0, EpsilonGreedy(c.epsilon), n, rng, max_steps=n, step_budget=n)
         agent.check_finite()
-        out["rewards"][k, :len(task.rewards)] = task.rewards
         env.close()
-        used = log.steps[0] > 0
-        steps = int(log.steps[0].sum())
-        out["return"][k], out["goals"][k], out["steps"][k] = log.returns[0, used].sum(), int(log.reached[0, used].sum()), steps
+        steps = _record(out, k, log, task, n)
         out["advice_share"][k] = agent.gpi_source_steps[0] / max(1, steps)
         out["source_refinements"][k] = agent.source_updates[0]
         out["w_final"][k], out["w_true"][k] = agent.w[0], w_true
-        ends, cum = np.cumsum(log.steps[0, used]), np.cumsum(log.returns[0, used])
-        out["curve"][k] = np.interp(np.arange(1, n + 1), ends, cum, left=np.nan)
     return out
+
+
+def _check_shape(src: SuccessorFeatures, env, rf: RewardFeatures, sf_path: str) -> tuple[int, int]:
+    """(F, A) of the target's env, after checking that the sources' ψ fit it."""
+    F, A = env.feature_spec.n_features, env.action_space.n
+    if src.theta.shape[1:3] != (A, F) or src.theta.shape[3] != rf.d:
+        raise ValueError(f"{sf_path}: holds psi of shape {src.theta.shape[1:]}, the study needs {(A, F, rf.d)}")
+    return F, A
+
+
+def _record(out: dict, k: int, log, task, n: int) -> int:
+    """Target k's rewards, return, goals, steps and cumulative-return curve into ``out``; the steps."""
+    out["rewards"][k, :len(task.rewards)] = task.rewards
+    used = log.steps[0] > 0
+    steps = int(log.steps[0].sum())
+    out["return"][k], out["goals"][k], out["steps"][k] = log.returns[0, used].sum(), int(log.reached[0, used].sum()), steps
+    ends, cum = np.cumsum(log.steps[0, used]), np.cumsum(log.returns[0, used])
+    out["curve"][k] = np.interp(np.arange(1, n + 1), ends, cum, left=np.nan)
+    return steps
 
 
 def _gpi_advice_job(c: RobotStudyConfig, src: SuccessorFeatures, rf: RewardFeatures, out: dict, n: int, rng,
@@ -208,24 +220,17 @@ def _gpi_advice_job(c: RobotStudyConfig, src: SuccessorFeatures, rf: RewardFeatu
     out["advised_by"] = np.zeros((len(c.targets), J), np.int64)
     for k, target in enumerate(c.targets):
         env = make_env(c, target, n)
-        F, A = env.feature_spec.n_features, env.action_space.n
-        if src.theta.shape[1:3] != (A, F) or src.theta.shape[3] != rf.d:
-            raise ValueError(f"{sf_path}: holds psi of shape {src.theta.shape[1:]}, the study needs {(A, F, rf.d)}")
+        F, A = _check_shape(src, env, rf, sf_path)
         learner = make_learner(1, 1, A, F, c.qlambda, rng)  # the draws of target_runs: weights, then the task seed
         task = _SFRobotTask(env, int(rng.integers(2**31)), rf, c.targets)
         explore = GPIAdvice(src, c.epsilon, cumulant=lambda: task.cumulant)
         log = learn(task, learner, 0, explore, n, rng, max_steps=n, step_budget=n)
         learner.check_finite()
-        out["rewards"][k, :len(task.rewards)] = task.rewards
         env.close()
-        used = log.steps[0] > 0
-        steps = int(log.steps[0].sum())
-        out["return"][k], out["goals"][k], out["steps"][k] = log.returns[0, used].sum(), int(log.reached[0, used].sum()), steps
+        steps = _record(out, k, log, task, n)
         out["advice_share"][k] = log.advice[0].sum() / max(1, steps)
         out["advised_by"][k] = explore.advised_by[0]
         out["w_final"][k], out["w_true"][k] = explore.w[0], rf.weights(J + k)
-        ends, cum = np.cumsum(log.steps[0, used]), np.cumsum(log.returns[0, used])
-        out["curve"][k] = np.interp(np.arange(1, n + 1), ends, cum, left=np.nan)
     return out
 
 
