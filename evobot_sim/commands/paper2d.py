@@ -99,8 +99,8 @@ def register(sub) -> None:
             f.add_argument("--bins", type=int, default=None, help="bins per dimension (default 100; tabular: 30)")
         if name in SFQL_FIGURES:
             f.add_argument("--sfql", action="store_true",
-                           help="also run SFQL (successor features + GPI; w fitted, and with the true w); "
-                                "with --engine numba its target learning and GPI evaluation run compiled")
+                           help="also run SFQL (successor features + GPI; w fitted, and with the true w; ppr: and "
+                                "GPI advice); with --engine numba SFQL's target learning and GPI evaluation run compiled")
         if name == "sfql":
             f.add_argument("--sequence-episodes", type=int, default=None,
                            help="episodes per task of the sequential setting (default: --episodes)")
