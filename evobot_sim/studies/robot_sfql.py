@@ -73,7 +73,6 @@ __all__ = ["JUMPSTART_S", "goal_bits", "reward_features", "source_successor_feat
            "sfql_target_job", "sfql_report", "write_sfql_figure"]
 
 JUMPSTART_S = 60.0
-_COLOURS = {"sfql": "tab:red", "sfql_oracle_w": "tab:pink", "gpi_advice": "tab:olive"}  # beside plots.COLOURS
 GOAL_REWARD, STEP_REWARD = 100.0, -10.0  # evobot_sim.envs.evobot's (Section 4.2)
 
 
@@ -297,7 +296,7 @@ def write_sfql_figure(cfg: RobotStudyConfig, out: Path, runs: dict, diffs: dict)
             if not res:
                 continue
             cum = np.nancumsum(np.array([r["rewards"][k] for r in res], float), axis=1).mean(axis=0)
-            ax.plot(t_s, cum, label=arm, color=plots.COLOURS.get(arm, _COLOURS.get(arm)), lw=1.2)
+            ax.plot(t_s, cum, label=arm, color=plots.COLOURS.get(arm), lw=1.2)
             cum_rows += [[t, arm, float(ts), float(v)] for ts, v in zip(t_s[2::3], cum[2::3])]
         ax.axvline(JUMPSTART_S, color="grey", ls="--", lw=0.8)
         ax.set_title(f"{t}: mean cumulative reward", fontsize=9)
