@@ -20,35 +20,18 @@ from numba import njit
 
 from agents.qlambda_numba import greedy_batch
 
-from evobot_sim.paper2d.world_kernel import active_features, rollout_starts, world_step
+from evobot_sim.paper2d.world_kernel import active_features, evaluation_inputs, rollout_starts, world_step
 
 __all__ = ["evaluate_gpi_compiled"]
 
 
 def evaluate_gpi_compiled(world, W, spec, patterns, rng, n_starts: int = 100, horizon: int = 100) -> np.ndarray:
     """:func:`~evobot_sim.paper2d.sfql.evaluate_gpi` compiled; W (R, J, A, F) → (R,).  No obstacle boxes."""
-    from evobot_sim.paper2d.world import _SparseLinearQ
-
-    if len(world.box_lo):
-        raise ValueError("the compiled GPI evaluation has no obstacle boxes: use engine 'numpy' for this layout")
     W = np.asarray(W, dtype=np.float64)
     R, J, A, F = W.shape
-    q_of = _SparseLinearQ(W.reshape(R * J, A, F), spec, world.n_actions, world.n_stimuli)
-    req = np.ascontiguousarray(np.repeat(world._resolve_patterns(patterns, R), n_starts, axis=0), dtype=np.float64)
-    onehot = spec.kind == "onehot"
-    dims = spec.dims
-    low = np.array([d.low for d in dims], np.float64)
-    scale = np.array([d.bins / (d.high - d.low) for d in dims], np.float64)
-    top = np.array([d.bins - 1 for d in dims], np.int64)
-    offset = np.array(spec._offsets if onehot else [dims[1].bins, 1], np.int64)
-    n_env = q_of.n_env
-    env_rows = q_of.env_rows if n_env else np.zeros((1, world.n_actions))
-    ret = _evaluate_gpi(q_of.rows, env_rows, q_of.F, J, n_env, onehot, low, scale, top, offset, req,
-                        np.ascontiguousarray(world.moves), np.asarray(world.free_lo, np.float64),
-                        np.asarray(world.free_hi, np.float64),
-                        np.ascontiguousarray(world.stimulus_centers, dtype=np.float64).reshape(-1, 2),
-                        np.asarray(world.stimulus_radii, np.float64).reshape(-1),
-                        np.array([world.goal_reward, world.bump_reward, world.step_reward]), R, n_starts, horizon, rng)
+    q_of, feat, req, arena = evaluation_inputs(world, spec, W.reshape(R * J, A, F), patterns, R, n_starts)
+    env_rows = q_of.env_rows if q_of.n_env else np.zeros((1, world.n_actions))
+    ret = _evaluate_gpi(q_of.rows, env_rows, q_of.F, J, q_of.n_env, *feat, req, *arena, R, n_starts, horizon, rng)
     return ret.reshape(R, n_starts).mean(axis=1)
 
 

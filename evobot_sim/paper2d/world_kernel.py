@@ -147,6 +147,35 @@ def active_features(pos, bits, b, low, scale, top, offset, onehot, n_env, act):
 
 
 # ---------------------------------------------------------------------- evaluation
+def evaluation_inputs(world, spec, W, patterns, R: int, n_starts: int):
+    """What the compiled evaluations (greedy here, GPI in :mod:`evobot_sim.paper2d.gpi_kernel`) pass their rollouts.
+
+    ``W`` (M, A, F): the weight rows, R agents' (× J policies for GPI).  Returns ``(q_of,
+    features, req, arena)``: the reference's :class:`~evobot_sim.paper2d.world._SparseLinearQ`
+    of ``W``, the feature arrays ``(onehot, low, scale, top, offset)``, every rollout's
+    required pattern (R·n_starts, S) and the world's ``(moves, free_lo, free_hi, centers,
+    radii, rewards)``.  Layouts with obstacle boxes have no kernel (ValueError).
+    """
+    from evobot_sim.paper2d.world import _SparseLinearQ
+
+    if len(world.box_lo):
+        raise ValueError("the compiled evaluation has no obstacle boxes: use engine 'numpy' for this layout")
+    q_of = _SparseLinearQ(W, spec, world.n_actions, world.n_stimuli)
+    req = np.ascontiguousarray(np.repeat(world._resolve_patterns(patterns, R), n_starts, axis=0), dtype=np.float64)
+    onehot = spec.kind == "onehot"
+    dims = spec.dims
+    features = (onehot, np.array([d.low for d in dims], np.float64),
+                np.array([d.bins / (d.high - d.low) for d in dims], np.float64),
+                np.array([d.bins - 1 for d in dims], np.int64),
+                np.array(spec._offsets if onehot else [dims[1].bins, 1], np.int64))
+    arena = (np.ascontiguousarray(world.moves), np.asarray(world.free_lo, np.float64),
+             np.asarray(world.free_hi, np.float64),
+             np.ascontiguousarray(world.stimulus_centers, dtype=np.float64).reshape(-1, 2),
+             np.asarray(world.stimulus_radii, np.float64).reshape(-1),
+             np.array([world.goal_reward, world.bump_reward, world.step_reward]))
+    return q_of, features, req, arena
+
+
 def evaluate_greedy_compiled(world, W, spec, patterns, rng, n_starts: int = 100, horizon: int = 100) -> np.ndarray:
     """:meth:`KinematicWorld2D.evaluate_greedy` (``match="contains"``, ``mode="paper"``), compiled.
 
@@ -155,29 +184,13 @@ def evaluate_greedy_compiled(world, W, spec, patterns, rng, n_starts: int = 100,
     points and the tie draws from ``rng`` in the reference's order, and the mean over the
     starts is numpy's (its pairwise sum).  Layouts with obstacle boxes: use the reference.
     """
-    from evobot_sim.paper2d.world import _SparseLinearQ
-
-    if len(world.box_lo):
-        raise ValueError("the compiled evaluation has no obstacle boxes: use engine 'numpy' for this layout")
     W = np.asarray(W, dtype=np.float64)
     if W.ndim == 2:
         W = W[None]
     R = W.shape[0]
-    q_of = _SparseLinearQ(W, spec, world.n_actions, world.n_stimuli)
-    req = np.ascontiguousarray(np.repeat(world._resolve_patterns(patterns, R), n_starts, axis=0), dtype=np.float64)
-    onehot = spec.kind == "onehot"
-    dims = spec.dims
-    low = np.array([d.low for d in dims], np.float64)
-    scale = np.array([d.bins / (d.high - d.low) for d in dims], np.float64)
-    top = np.array([d.bins - 1 for d in dims], np.int64)
-    offset = np.array(spec._offsets if onehot else [dims[1].bins, 1], np.int64)
-    n_env = q_of.n_env
-    env_rows = q_of.env_rows if n_env else np.zeros((1, world.n_actions))
-    ret = _evaluate(q_of.rows, env_rows, q_of.F, n_env, onehot, low, scale, top, offset, req,
-                    np.ascontiguousarray(world.moves), np.asarray(world.free_lo, np.float64),
-                    np.asarray(world.free_hi, np.float64), np.ascontiguousarray(world.stimulus_centers, dtype=np.float64),
-                    np.asarray(world.stimulus_radii, np.float64),
-                    np.array([world.goal_reward, world.bump_reward, world.step_reward]), R, n_starts, horizon, rng)
+    q_of, feat, req, arena = evaluation_inputs(world, spec, W, patterns, R, n_starts)
+    env_rows = q_of.env_rows if q_of.n_env else np.zeros((1, world.n_actions))
+    ret = _evaluate(q_of.rows, env_rows, q_of.F, q_of.n_env, *feat, req, *arena, R, n_starts, horizon, rng)
     return ret.reshape(R, n_starts).mean(axis=1)
 
 
