@@ -54,7 +54,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["TRACE_FLOOR", "SparseTraces", "clear_traces_of", "drop_trace", "greedy_batch", "q_active", "qlambda_step", "traces_clear"]
+__all__ = ["TRACE_FLOOR", "SparseTraces", "clear_traces_of", "drop_trace", "greedy_batch", "q_active", "qlambda_step", "set_trace", "traces_clear"]
 
 #: traces at or below this are set to exactly 0 (dropped); see the module docstring
 TRACE_FLOOR = 1e-30
@@ -152,6 +152,22 @@ def q_active(W, b, act, n_act, out_row):
 
 
 @njit(cache=True)
+def set_trace(b, j, accumulating, slot, idx, val, n):
+    """e[j] ← 1 in agent ``b``'s sparse trace list (a new entry if absent; += 1 if ``accumulating``)."""
+    s = slot[b, j]
+    if s < 0:
+        s = n[b]
+        slot[b, j] = s
+        idx[b, s] = j
+        val[b, s] = 1.0
+        n[b] = s + 1
+    elif accumulating:
+        val[b, s] += 1.0
+    else:
+        val[b, s] = 1.0
+
+
+@njit(cache=True)
 def drop_trace(b, s, slot, idx, val, n):
     """Remove entry ``s`` of agent ``b``'s sparse trace list (swap with the last entry; ``slot`` maps back)."""
     last = n[b] - 1
@@ -189,18 +205,7 @@ def qlambda_step(W, b, a, act, n_act, q_s, q_next, reward, terminal, alpha, gamm
         clear_traces_of(slot, idx, n, b)
     # e[a, f] ← φ_f (= 1) at the active features (replacing; or += for accumulating)
     for i in range(n_act):
-        j = a * F + act[i]
-        s = slot[b, j]
-        if s < 0:
-            s = n[b]
-            slot[b, j] = s
-            idx[b, s] = j
-            val[b, s] = 1.0
-            n[b] = s + 1
-        elif accumulating:
-            val[b, s] += 1.0
-        else:
-            val[b, s] = 1.0
+        set_trace(b, a * F + act[i], accumulating, slot, idx, val, n)
     # α_eff = min(α, 1/‖φ‖²) with ‖φ‖² = the number of active features
     a_eff = alpha
     if step_cap:

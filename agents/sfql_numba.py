@@ -51,7 +51,7 @@ import os
 import numpy as np
 from numba import njit, types
 
-from .qlambda_numba import TRACE_FLOOR, clear_traces_of, drop_trace
+from .qlambda_numba import TRACE_FLOOR, clear_traces_of, drop_trace, set_trace
 
 __all__ = ["HAVE_LAPACK", "TRACE_FLOOR", "from_kernel_layout", "gpi_values", "lstsq_update", "npy_dot",
            "numpy_lapack_path", "reward_features_into", "seq_dot", "sfql_update", "to_kernel_layout"]
@@ -306,14 +306,7 @@ def sfql_update(theta, w, lanes, G, h, w_src, term_src, b, a, act_s, n_s, act_n,
             if cut_traces and a != a_star:  # Watkins: a non-greedy action cuts the trace
                 clear_traces_of(slot, idx, n_tr, b)
             for i in range(n_s):  # replacing traces e[a, f] ← 1
-                j = a * F + act_s[i]
-                s = slot[b, j]
-                if s < 0:
-                    s = n_tr[b]
-                    slot[b, j] = s
-                    idx[b, s] = j
-                    n_tr[b] = s + 1
-                val[b, s] = 1.0
+                set_trace(b, a * F + act_s[i], False, slot, idx, val, n_tr)
             decay = 0.0 if terminal else gl
             s = n_tr[b] - 1
             while s >= 0:  # Θ_t += (α e) δ_t; e ← γλ e, dropping entries at or below the floor
