@@ -33,7 +33,7 @@ from agents.qlearning import DivergenceError
 from evobot_sim.paper2d.nav import EndMask
 from evobot_sim.paper2d.world_kernel import WorldArrays, active_features, world_step
 
-__all__ = ["learn_compiled", "compilable_strategy"]
+__all__ = ["learn_compiled", "compilable_strategy", "account_step", "shift_next"]
 
 _EPS_GREEDY, _ADVICE = 0, 1
 # the kernel writes the reference's action sources as plain integers
@@ -48,6 +48,29 @@ def compilable_strategy(strategy) -> int | None:
     if isinstance(s, SOMAdvice) and type(s).select is SOMAdvice.select and s.winner_mode == "episode":
         return _ADVICE  # SOMAdvice and ZeroTieSOMAdvice (whose extra draws happen in start_episode)
     return None
+
+
+@njit(cache=True)
+def account_step(b, r, active, reach, gamma, max_steps, ret, disc, disc_k, n_steps, goal, ended):
+    """Agent b's step in the episode statistics of :func:`agents.episodes.learn`; True if its episode ended."""
+    r = r if active else 0.0
+    ret[b] += r
+    disc[b] += disc_k[b] * r
+    disc_k[b] *= gamma
+    if active:
+        n_steps[b] += 1
+    goal[b] = reach and active
+    ended[b] = goal[b] or (active and n_steps[b] >= max_steps)
+    return ended[b]
+
+
+@njit(cache=True)
+def shift_next(na_s, act_s, na_n, act_n):
+    """s ← s′: every agent's active features of the next state become the current ones."""
+    for b in range(na_s.shape[0]):
+        na_s[b] = na_n[b]
+        for i in range(na_n[b]):
+            act_s[b, i] = act_n[b, i]
 
 
 @njit(cache=True)
@@ -133,12 +156,9 @@ def _run_until_episode_end(W, pos, bits, moves, free_lo, free_hi, centers, radii
         total[0] += 1
         any_end = False
         for b in range(B):
-            r = rew[b] if active[b] else 0.0
-            ret[b] += r
-            disc[b] += disc_k[b] * r
-            disc_k[b] *= gamma
+            if account_step(b, rew[b], active[b], reach[b], gamma, max_steps, ret, disc, disc_k, n_steps, goal, ended):
+                any_end = True
             if active[b]:
-                n_steps[b] += 1
                 if src[b] == 2:
                     n_adv[b] += 1
                     first = 0
@@ -153,14 +173,7 @@ def _run_until_episode_end(W, pos, bits, moves, free_lo, free_hi, centers, radii
                         n_trace += 1
                 elif src[b] == 1:
                     n_rand[b] += 1
-            goal[b] = reach[b] and active[b]
-            ended[b] = goal[b] or (active[b] and n_steps[b] >= max_steps)
-            if ended[b]:
-                any_end = True
-        for b in range(B):
-            na_s[b] = na_n[b]
-            for i in range(na_n[b]):
-                act_s[b, i] = act_n[b, i]
+        shift_next(na_s, act_s, na_n, act_n)
         if any_end:
             return n_trace
 

@@ -32,6 +32,7 @@ from agents.qlambda_numba import TRACE_FLOOR, SparseTraces, greedy_batch
 from agents.qlearning import DivergenceError
 from agents.sfql_numba import gpi_values, reward_features_into, sfql_update
 
+from evobot_sim.paper2d.fast_learn import account_step, shift_next
 from evobot_sim.paper2d.nav import EndMask
 from evobot_sim.paper2d.world_kernel import WorldArrays, active_features, check_compilable, world_step
 
@@ -121,22 +122,11 @@ def _run_sfql_until_episode_end(theta, w, lanes, G, h, w_src, term_src, pos, bit
         total[0] += 1
         any_end = False
         for b in range(B):
-            r = rew[b] if active[b] else 0.0
-            ret[b] += r
-            disc[b] += disc_k[b] * r
-            disc_k[b] *= gamma
-            if active[b]:
-                n_steps[b] += 1
-                if src[b] == 1:
-                    n_rand[b] += 1
-            goal[b] = reach[b] and active[b]
-            ended[b] = goal[b] or (active[b] and n_steps[b] >= max_steps)
-            if ended[b]:
+            if account_step(b, rew[b], active[b], reach[b], gamma, max_steps, ret, disc, disc_k, n_steps, goal, ended):
                 any_end = True
-        for b in range(B):
-            na_s[b] = na_n[b]
-            for i in range(na_n[b]):
-                act_s[b, i] = act_n[b, i]
+            if active[b] and src[b] == 1:
+                n_rand[b] += 1
+        shift_next(na_s, act_s, na_n, act_n)
         if any_end:
             return 0
 
