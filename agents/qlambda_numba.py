@@ -54,7 +54,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["TRACE_FLOOR", "SparseTraces", "clear_traces_of", "drop_trace", "greedy_batch", "q_active", "qlambda_step", "set_trace", "traces_clear"]
+__all__ = ["TRACE_FLOOR", "SparseTraces", "clear_traces_of", "decay_trace", "drop_trace", "greedy_batch", "q_active", "qlambda_step", "set_trace", "traces_clear"]
 
 #: traces at or below this are set to exactly 0 (dropped); see the module docstring
 TRACE_FLOOR = 1e-30
@@ -168,6 +168,16 @@ def set_trace(b, j, accumulating, slot, idx, val, n):
 
 
 @njit(cache=True)
+def decay_trace(b, s, decay, trace_floor, slot, idx, val, n):
+    """e ← γλ e for entry ``s`` of agent ``b``'s list, dropped (:func:`drop_trace`) at or below the floor."""
+    v = val[b, s] * decay
+    if v <= trace_floor and v >= -trace_floor:
+        drop_trace(b, s, slot, idx, val, n)
+    else:
+        val[b, s] = v
+
+
+@njit(cache=True)
 def drop_trace(b, s, slot, idx, val, n):
     """Remove entry ``s`` of agent ``b``'s sparse trace list (swap with the last entry; ``slot`` maps back)."""
     last = n[b] - 1
@@ -218,10 +228,6 @@ def qlambda_step(W, b, a, act, n_act, q_s, q_next, reward, terminal, alpha, gamm
     while s >= 0:  # w += (α δ) e; e ← γλ e, dropping entries at or below the floor
         j = idx[b, s]
         Wb[j] += val[b, s] * step
-        v = val[b, s] * decay
-        if v <= trace_floor and v >= -trace_floor:
-            drop_trace(b, s, slot, idx, val, n)
-        else:
-            val[b, s] = v
+        decay_trace(b, s, decay, trace_floor, slot, idx, val, n)
         s -= 1
     return delta

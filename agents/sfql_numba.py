@@ -51,7 +51,7 @@ import os
 import numpy as np
 from numba import njit, types
 
-from .qlambda_numba import TRACE_FLOOR, clear_traces_of, drop_trace, set_trace
+from .qlambda_numba import TRACE_FLOOR, clear_traces_of, decay_trace, set_trace
 
 __all__ = ["HAVE_LAPACK", "TRACE_FLOOR", "from_kernel_layout", "gpi_values", "lstsq_update", "npy_dot",
            "numpy_lapack_path", "reward_features_into", "seq_dot", "sfql_update", "to_kernel_layout"]
@@ -315,11 +315,7 @@ def sfql_update(theta, w, lanes, G, h, w_src, term_src, b, a, act_s, n_s, act_n,
                 ae = a_eff * val[b, s]
                 for k in range(d):
                     th[r0 + k] += ae * delta[k]
-                v = val[b, s] * decay
-                if v <= trace_floor and v >= -trace_floor:
-                    drop_trace(b, s, slot, idx, val, n_tr)
-                else:
-                    val[b, s] = v
+                decay_trace(b, s, decay, trace_floor, slot, idx, val, n_tr)
                 s -= 1
     if J == 1:
         return info

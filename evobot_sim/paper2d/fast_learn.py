@@ -33,7 +33,7 @@ from agents.qlearning import DivergenceError
 from evobot_sim.paper2d.nav import EndMask
 from evobot_sim.paper2d.world_kernel import WorldArrays, active_features, world_step
 
-__all__ = ["learn_compiled", "compilable_strategy", "account_step", "shift_next"]
+__all__ = ["learn_compiled", "compilable_strategy", "account_step", "epsilon_greedy_draws", "shift_next"]
 
 _EPS_GREEDY, _ADVICE = 0, 1
 # the kernel writes the reference's action sources as plain integers
@@ -62,6 +62,24 @@ def account_step(b, r, active, reach, gamma, max_steps, ret, disc, disc_k, n_ste
     goal[b] = reach and active
     ended[b] = goal[b] or (active and n_steps[b] >= max_steps)
     return ended[b]
+
+
+@njit(cache=True)
+def epsilon_greedy_draws(rng, eps, A, a_greedy, action, src):
+    """:class:`agents.exploration.EpsilonGreedy`'s draws in its order (B uniforms, then B random actions):
+    ``action`` ← random where u < ε (``src`` 1) else the greedy one (``src`` 0)."""
+    B = eps.shape[0]
+    u = np.empty(B)
+    for b in range(B):
+        u[b] = rng.random()
+    ri = rng.integers(0, A, size=B)
+    for b in range(B):
+        if u[b] < eps[b]:
+            action[b] = ri[b]
+            src[b] = 1
+        else:
+            action[b] = a_greedy[b]
+            src[b] = 0
 
 
 @njit(cache=True)
@@ -105,17 +123,7 @@ def _run_until_episode_end(W, pos, bits, moves, free_lo, free_hi, centers, radii
             q_active(W, b, act_s[b], na_s[b], q[b])
         greedy_batch(q, rng, a_greedy)
         if mode == 0:  # ε-greedy (ε = 0: the greedy control still draws, as the reference does)
-            u = np.empty(B)
-            for b in range(B):
-                u[b] = rng.random()
-            ri = rng.integers(0, A, size=B)
-            for b in range(B):
-                if u[b] < eps[b]:
-                    action[b] = ri[b]
-                    src[b] = 1
-                else:
-                    action[b] = a_greedy[b]
-                    src[b] = 0
+            epsilon_greedy_draws(rng, eps, A, a_greedy, action, src)
         else:  # SOM advice (Algorithm 2) with the episode's winner node
             any_adv = False
             u = np.empty(B)

@@ -32,7 +32,7 @@ from agents.qlambda_numba import TRACE_FLOOR, SparseTraces, greedy_batch
 from agents.qlearning import DivergenceError
 from agents.sfql_numba import gpi_values, reward_features_into, sfql_update
 
-from evobot_sim.paper2d.fast_learn import account_step, shift_next
+from evobot_sim.paper2d.fast_learn import account_step, epsilon_greedy_draws, shift_next
 from evobot_sim.paper2d.nav import EndMask
 from evobot_sim.paper2d.world_kernel import WorldArrays, active_features, check_compilable, world_step
 
@@ -82,17 +82,7 @@ def _run_sfql_until_episode_end(theta, w, lanes, G, h, w_src, term_src, pos, bit
                         m = q_s[b, j, a]
                 qg[b, a] = m
         greedy_batch(qg, rng, a_greedy)
-        u = np.empty(B)  # ε-greedy: the reference's draws, in its order
-        for b in range(B):
-            u[b] = rng.random()
-        ri = rng.integers(0, A, size=B)
-        for b in range(B):
-            if u[b] < eps[b]:
-                action[b] = ri[b]
-                src[b] = 1
-            else:
-                action[b] = a_greedy[b]
-                src[b] = 0
+        epsilon_greedy_draws(rng, eps, A, a_greedy, action, src)  # ε-greedy: the reference's draws, in its order
         for b in range(B):
             ox, oy = pos[b, 0], pos[b, 1]
             r, hit, _ = world_step(pos, bits, b, action[b], moves, free_lo, free_hi, centers, radii, req, n_req,

@@ -20,7 +20,7 @@ from numba import njit
 
 from agents.qlambda_numba import greedy_batch
 
-from evobot_sim.paper2d.world_kernel import active_features, evaluation_inputs, rollout_starts, world_step
+from evobot_sim.paper2d.world_kernel import active_features, evaluation_inputs, rollout_starts, step_live
 
 __all__ = ["evaluate_gpi_compiled"]
 
@@ -78,16 +78,8 @@ def _evaluate_gpi(rows, env_rows, F, J, n_env, onehot, low, scale, top, offset, 
                         if qj[a] > q[jj, a] or qj[a] != qj[a]:
                             q[jj, a] = qj[a]
         greedy_batch(q[:n_live], rng, acts[:n_live])
-        n_keep = 0
-        for jj in range(n_live):
-            i = live[jj]
-            r, reached, _ = world_step(pos, bits, i, acts[jj], moves, free_lo, free_hi, centers, radii, req, n_req,
-                                       rewards)
-            ret[i] += r
-            if not reached:
-                live[n_keep] = i
-                n_keep += 1
-        if n_keep == 0:
+        n_live = step_live(live, n_live, acts, pos, bits, moves, free_lo, free_hi, centers, radii, req, n_req, rewards,
+                           ret)
+        if n_live == 0:
             break
-        n_live = n_keep
     return ret

@@ -24,7 +24,8 @@ from numba import njit
 
 from agents.qlambda_numba import greedy_batch
 
-__all__ = ["WorldArrays", "active_features", "check_compilable", "evaluate_greedy_compiled", "world_step"]
+__all__ = ["WorldArrays", "active_features", "check_compilable", "evaluate_greedy_compiled", "evaluation_inputs",
+           "rollout_starts", "step_live", "world_step"]
 
 
 class WorldArrays:
@@ -225,17 +226,25 @@ def _evaluate(rows, env_rows, F, n_env, onehot, low, scale, top, offset, req, mo
                 for a in range(A):
                     q[j, a] += env_rows[owner * (1 << n_env) + code, a]
         greedy_batch(q[:n_live], rng, acts[:n_live])  # the first n_live rows: one tie block for all
-        n_keep = 0
-        for j in range(n_live):
-            i = live[j]
-            r, reached, _ = world_step(pos, bits, i, acts[j], moves, free_lo, free_hi, centers, radii, req, n_req, rewards)
-            ret[i] += r
-            if not reached:
-                live[n_keep] = i
-                n_keep += 1
-        if n_keep == 0:
+        n_live = step_live(live, n_live, acts, pos, bits, moves, free_lo, free_hi, centers, radii, req, n_req, rewards,
+                           ret)
+        if n_live == 0:
             break
-        n_live = n_keep
     return ret
+
+
+@njit(cache=True)
+def step_live(live, n_live, acts, pos, bits, moves, free_lo, free_hi, centers, radii, req, n_req, rewards, ret):
+    """One step of the first ``n_live`` rollouts (``live``: their indices, ``acts``: their actions): returns add to
+    ``ret``; the rollouts that reached their goal leave ``live``.  Returns the new number of live rollouts."""
+    n_keep = 0
+    for j in range(n_live):
+        i = live[j]
+        r, reached, _ = world_step(pos, bits, i, acts[j], moves, free_lo, free_hi, centers, radii, req, n_req, rewards)
+        ret[i] += r
+        if not reached:
+            live[n_keep] = i
+            n_keep += 1
+    return n_keep
 
 
