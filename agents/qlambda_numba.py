@@ -151,7 +151,7 @@ def q_active(W, b, act, n_act, out_row):
         out_row[a] = s
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # a hot-loop helper: inlined, not called
 def set_trace(b, j, accumulating, slot, idx, val, n):
     """e[j] ← 1 in agent ``b``'s sparse trace list (a new entry if absent; += 1 if ``accumulating``)."""
     s = slot[b, j]
@@ -167,7 +167,7 @@ def set_trace(b, j, accumulating, slot, idx, val, n):
         val[b, s] = 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # a hot-loop helper: inlined, not called
 def decay_trace(b, s, decay, trace_floor, slot, idx, val, n):
     """e ← γλ e for entry ``s`` of agent ``b``'s list, dropped (:func:`drop_trace`) at or below the floor."""
     v = val[b, s] * decay

@@ -50,7 +50,7 @@ def compilable_strategy(strategy) -> int | None:
     return None
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # a hot-loop helper: inlined, not called
 def account_step(b, r, active, reach, gamma, max_steps, ret, disc, disc_k, n_steps, goal, ended):
     """Agent b's step in the episode statistics of :func:`agents.episodes.learn`; True if its episode ended."""
     r = r if active else 0.0
@@ -64,7 +64,7 @@ def account_step(b, r, active, reach, gamma, max_steps, ret, disc, disc_k, n_ste
     return ended[b]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # a hot-loop helper: inlined, not called
 def epsilon_greedy_draws(rng, eps, A, a_greedy, action, src):
     """:class:`agents.exploration.EpsilonGreedy`'s draws in its order (B uniforms, then B random actions):
     ``action`` ← random where u < ε (``src`` 1) else the greedy one (``src`` 0)."""
@@ -82,7 +82,7 @@ def epsilon_greedy_draws(rng, eps, A, a_greedy, action, src):
             src[b] = 0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # a hot-loop helper: inlined, not called
 def shift_next(na_s, act_s, na_n, act_n):
     """s ← s′: every agent's active features of the next state become the current ones."""
     for b in range(na_s.shape[0]):

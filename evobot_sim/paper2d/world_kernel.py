@@ -233,7 +233,7 @@ def _evaluate(rows, env_rows, F, n_env, onehot, low, scale, top, offset, req, mo
     return ret
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # a hot-loop helper: inlined, not called
 def step_live(live, n_live, acts, pos, bits, moves, free_lo, free_hi, centers, radii, req, n_req, rewards, ret):
     """One step of the first ``n_live`` rollouts (``live``: their indices, ``acts``: their actions): returns add to
     ``ret``; the rollouts that reached their goal leave ``live``.  Returns the new number of live rollouts."""
