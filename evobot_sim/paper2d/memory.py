@@ -17,8 +17,8 @@ fitted to all the set's vectors at once (no online constraint): a spherical k-me
 (cosine) — the best a batch quantiser of that size does — and a plain fixed-grid SOM in
 the manner of MiniSom (:class:`agents.fixed_som.FixedSOM`: cosine winner, σ0 = 1, η0 = 0.5,
 asymptotic decay, ``random_weights_init``, ``som_epochs`` passes of MiniSom's
-``train_batch`` over the vectors; not run above ``som_max_nodes`` nodes, to keep the study
-within its time budget).
+``train_batch`` over the vectors; not run above ``som_max_nodes`` nodes, 800 by default so
+that it covers the ρ = 0.99 maps of 729–784 nodes, 73–118 s per run on the loaded 2-core VM).
 
 Pre-learned stream weights (the files :func:`evobot_sim.paper2d.storage._learn_job`
 writes) can be passed to :func:`run_memory` as ``stream_files``; the stream is learned
@@ -63,7 +63,7 @@ class MemoryConfig:
                                         "vigilance:0.95", "vigilance:0.99", "repair:0.95")
     kmeans_iters: int = 30
     som_epochs: int = 2  # the fixed-grid SOM reference: passes of train_batch over the set's vectors
-    som_max_nodes: int = 400  # ... not run above (784 nodes x 2000 steps ~ 2 min per run)
+    som_max_nodes: int = 800  # ... not run above (784 nodes x 2000 steps: 73-118 s per run)
     som_distance: str = "cosine"  # MiniSom's activation_distance: the KB's own Eq. 1
     gsom: GSOMConfig = field(default_factory=lambda: GSOMConfig(engine="span"))
 
