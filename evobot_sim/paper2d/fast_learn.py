@@ -73,10 +73,16 @@ def epsilon_greedy_draws(rng, eps, A, a_greedy, action, src):
     for b in range(B):
         u[b] = rng.random()
     ri = rng.integers(0, A, size=B)
-    for b in range(B):
+    choose_where(u, eps, ri, 1, a_greedy, action, src)
+
+
+@njit(cache=True, inline="always")  # a hot-loop helper: inlined, not called
+def choose_where(u, eps, alt, alt_src, a_greedy, action, src):
+    """``action`` ← ``alt`` where u < ε (``src`` = ``alt_src``: 1 random, 2 advice) else the greedy one (``src`` 0)."""
+    for b in range(u.shape[0]):
         if u[b] < eps[b]:
-            action[b] = ri[b]
-            src[b] = 1
+            action[b] = alt[b]
+            src[b] = alt_src
         else:
             action[b] = a_greedy[b]
             src[b] = 0
@@ -135,13 +141,7 @@ def _run_until_episode_end(W, pos, bits, moves, free_lo, free_hi, centers, radii
                 for b in range(B):
                     q_active(node_w, b, act_s[b], na_s[b], q_adv[b])
                 greedy_batch(q_adv, rng, a_adv)
-            for b in range(B):
-                if u[b] < eps[b]:
-                    action[b] = a_adv[b]
-                    src[b] = 2
-                else:
-                    action[b] = a_greedy[b]
-                    src[b] = 0
+            choose_where(u, eps, a_adv, 2, a_greedy, action, src)
         for b in range(B):
             r, hit, _ = world_step(pos, bits, b, action[b], moves, free_lo, free_hi, centers, radii, req, n_req,
                                    rewards)
