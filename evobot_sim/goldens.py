@@ -58,11 +58,17 @@ def sequence_curves() -> tuple[list[str], list[list]]:
     return ["strategy", "task", "run", "episode", "steps", "return", "evaluation"], rows
 
 
-def ppr_curves() -> tuple[list[str], list[list]]:
-    """Figure 5's pipeline: sources 1-4 (4 episodes), then task 5 with PPR / SOM advice / ε-greedy."""
+def ppr_curves(engine: str = "numpy") -> tuple[list[str], list[list]]:
+    """Figure 5's pipeline: sources 1-4 (4 episodes), then task 5 with PPR / SOM advice / ε-greedy.
+
+    ``engine`` selects the learning loop (the golden is the reference's;
+    ``tests/test_paper2d_kernel.py`` recomputes it with ``engine="numba"``).
+    """
+    from dataclasses import replace
+
     from evobot_sim.paper2d.ppr import PPRConfig, _sources_job, _target_job
 
-    p = PPRConfig(study=GOLDEN_STUDY, source_episodes=4)
+    p = PPRConfig(study=replace(GOLDEN_STUDY, engine=engine), source_episodes=4)
     lib = _sources_job(p.to_dict())["weights"].tolist()
     rows = []
     for s in p.strategies:

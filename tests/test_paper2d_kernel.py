@@ -121,7 +121,38 @@ def test_what_has_no_kernel_stays_on_the_reference():
     assert compilable_strategy(EndMask(EpsilonGreedy(0.1))) == 0
     assert compilable_strategy(EndMask(SOMAdvice([], 0.1, winner="episode"))) == 1
     assert compilable_strategy(SOMAdvice([], 0.1, winner="step")) is None  # Algorithm 2 as printed: per-step winner
-    assert compilable_strategy(PolicyReuse(np.zeros((2, 9, 4)), 0.1)) is None  # PPR (figure 5) runs the reference
+    assert compilable_strategy(EndMask(PolicyReuse(np.zeros((2, 9, 4)), 0.1))) == 2  # PPR's π-reuse (figure 5)
+
+
+@pytest.fixture(scope="module")
+def ppr_both_engines():
+    """Figure 5's target job of PPR on both paths, from one small library (tasks 1-4, 6 episodes each)."""
+    from evobot_sim.paper2d.ppr import PPRConfig, _sources_job, _target_job
+
+    lib = _sources_job(PPRConfig(study=TINY, source_episodes=6).to_dict())["weights"].tolist()
+    out = {}
+    for engine in ("numpy", "numba"):
+        p = PPRConfig(study=dataclasses.replace(TINY, engine=engine, runs=4, episodes=8, max_steps=200),
+                      source_episodes=6)
+        out[engine] = _target_job(p.to_dict(), lib, "ppr")
+    return out
+
+
+def test_ppr_logs_identically_on_both_paths(ppr_both_engines):
+    a, b = ppr_both_engines["numpy"], ppr_both_engines["numba"]
+    for k in ("evaluation", "steps", "reuse", "random", "returns", "reached", "advice"):
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    assert a["reuse"].sum() > 0 and a["random"].sum() > 0 and a["advice"].sum() == 0
+
+
+def test_kernel_path_reproduces_the_ppr_golden():
+    """tests/golden/ppr_task5.csv (written by the reference) from the compiled path, every strategy, every cell."""
+    from evobot_sim import goldens
+
+    header, rows = goldens._read(goldens.default_dir() / "ppr_task5.csv")
+    got_header, got = goldens.ppr_curves(engine="numba")
+    assert got_header == header
+    assert [[str(x) for x in r] for r in got] == rows
 
 
 def test_compiled_loop_raises_divergence_where_the_reference_does(world):
@@ -183,5 +214,9 @@ def test_bench_kernel_runs_both_loops_side_by_side(capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["logs_identical"] is True and out["agent_steps"] > 0
     assert set(out["us_per_agent_step"]) == {"numpy", "numba"} and out["ratio"] > 0
+    assert main(["bench", "kernel", "--strategy", "ppr", "--episodes", "2", "--max-steps", "40", "--repeat", "1",
+                 "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["strategy"] == "ppr" and out["logs_identical"] is True
     assert main(["bench", "kernel", "--agents", "0"]) == 2
     assert "--agents" in capsys.readouterr().err

@@ -17,6 +17,10 @@ GPI, w by least squares, the 2D study's α, γ, λ) over four seeded random sour
 loops are :func:`agents.episodes.learn` with :class:`~evobot_sim.paper2d.sfql.SFLearner`
 and :func:`evobot_sim.paper2d.fast_sfql.learn_compiled_sfql`.  Its numpy reference is
 ~1 ms per agent-step: use fewer ``--episodes`` / ``--max-steps`` than for Q(λ).
+
+``--strategy ppr`` (figure 5's baseline): PRQ-learning's π-reuse
+(:class:`~agents.policy_reuse.PolicyReuse`, the paper's ψ = 1, ν = 0.95, τ0 = 0, Δτ = 0.05)
+over a library of four seeded random weight vectors.
 """
 
 from __future__ import annotations
@@ -38,7 +42,7 @@ def register_bench(sub) -> None:
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--max-steps", type=int, default=1000)
     p.add_argument("--epsilon", type=float, default=0.3)
-    p.add_argument("--strategy", choices=("epsilon_greedy", "som_advice", "sfql"), default="epsilon_greedy")
+    p.add_argument("--strategy", choices=("epsilon_greedy", "som_advice", "ppr", "sfql"), default="epsilon_greedy")
     p.add_argument("--repeat", type=int, default=2, help="best of this many interleaved rounds")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
@@ -100,6 +104,11 @@ def _job(args, engine: str):
         maps = [_RandomMap(4, world.n_actions * spec.n_features, np.random.default_rng([args.seed, 5, b]))
                 for b in range(args.agents)]
         strat = EndMask(SOMAdvice(maps, args.epsilon, winner="episode"))
+    elif args.strategy == "ppr":
+        from agents.policy_reuse import PolicyReuse
+
+        lib = np.random.default_rng([args.seed, 6]).uniform(-1, 1, (4, world.n_actions * spec.n_features))
+        strat = EndMask(PolicyReuse(lib, args.epsilon))
     else:
         strat = EndMask(EpsilonGreedy(args.epsilon))
     loop = learn if engine == "numpy" else learn_compiled
@@ -124,7 +133,8 @@ def run(args) -> int:
             best[engine] = min(best[engine], dt)
     a, b = logs["numpy"], logs["numba"]
     agent_steps = int(a.steps.sum())
-    same = all(np.array_equal(getattr(a, k), getattr(b, k)) for k in ("steps", "returns", "advice", "random", "reached"))
+    same = all(np.array_equal(getattr(a, k), getattr(b, k)) for k in ("steps", "returns", "advice", "random", "reached",
+                                                                      "reuse"))
     us = {e: best[e] / agent_steps * 1e6 for e in best}
     ratio = best["numpy"] / best["numba"]
     out = {"agents": args.agents, "strategy": args.strategy, "epsilon": args.epsilon, "agent_steps": agent_steps,

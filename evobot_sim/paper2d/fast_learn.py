@@ -2,7 +2,7 @@
 
 :func:`learn_compiled` has the signature and the results of :func:`agents.episodes.learn`
 for the study's case (B agents, one target task each, ε-greedy / greedy / SOM advice with
-the per-episode winner, replacing or accumulating traces, ``apply="all"``).  It composes
+the per-episode winner / PPR's π-reuse, replacing or accumulating traces, ``apply="all"``).  It composes
 the physics-free kernels of :mod:`agents.qlambda_numba` (Q values, greedy ties, the Q(λ)
 update) with the world's step of :mod:`evobot_sim.paper2d.world_kernel`:
 
@@ -12,7 +12,8 @@ update) with the world's step of :mod:`evobot_sim.paper2d.world_kernel`:
 * **Back in Python**, at every episode end: exactly the reference's bookkeeping, with the
   reference's own objects — the log entries, ``strategy.end_episode``, the deferred greedy
   evaluation, :meth:`GoalNav.reset` (random starts), the trace reset and
-  ``strategy.start_episode`` (the SOM winner of Algorithm 2, the zero-weight tie draw).
+  ``strategy.start_episode`` (the SOM winner of Algorithm 2, the zero-weight tie draw,
+  PPR's policy choice and its ψ reset).
 
 Both sides draw from the one generator ``rng`` (numba reads and advances numpy's bit
 generator state), in the reference's order, so a seed fixes the same stream on both paths.
@@ -26,7 +27,8 @@ import numpy as np
 from numba import njit
 
 from agents.episodes import EpisodeLog
-from agents.exploration import ADVICE, GREEDY, RANDOM, EpsilonGreedy, SOMAdvice
+from agents.exploration import ADVICE, GREEDY, RANDOM, REUSE, EpsilonGreedy, SOMAdvice
+from agents.policy_reuse import PolicyReuse
 from agents.qlambda_numba import TRACE_FLOOR, SparseTraces, greedy_batch, q_active, qlambda_step
 from agents.qlearning import DivergenceError
 
@@ -35,9 +37,9 @@ from evobot_sim.paper2d.world_kernel import WorldArrays, active_features, world_
 
 __all__ = ["learn_compiled", "compilable_strategy", "account_step", "epsilon_greedy_draws", "shift_next"]
 
-_EPS_GREEDY, _ADVICE = 0, 1
+_EPS_GREEDY, _ADVICE, _REUSE = 0, 1, 2
 # the kernel writes the reference's action sources as plain integers
-assert (GREEDY, RANDOM, ADVICE) == (0, 1, 2)
+assert (GREEDY, RANDOM, ADVICE, REUSE) == (0, 1, 2, 3)
 
 
 def compilable_strategy(strategy) -> int | None:
@@ -47,6 +49,8 @@ def compilable_strategy(strategy) -> int | None:
         return _EPS_GREEDY
     if isinstance(s, SOMAdvice) and type(s).select is SOMAdvice.select and s.winner_mode == "episode":
         return _ADVICE  # SOMAdvice and ZeroTieSOMAdvice (whose extra draws happen in start_episode)
+    if type(s) is PolicyReuse:
+        return _REUSE
     return None
 
 
@@ -100,13 +104,17 @@ def shift_next(na_s, act_s, na_n, act_n):
 @njit(cache=True)
 def _run_until_episode_end(W, pos, bits, moves, free_lo, free_hi, centers, radii, req, n_req, rewards,
                            low, scale, top, offset, onehot, n_env, max_active,
-                           mode, eps, node_w, win_cos, active,
+                           mode, eps, node_w, win_cos, reuse_ok, psi_h, nu, active,
                            alpha, gamma, gl, cut_traces, step_cap, accumulating, trace_floor, max_abs,
                            slot, idx, val, n_tr,
-                           ret, disc, disc_k, n_steps, n_adv, n_diff, n_rand, cos_sum,
+                           ret, disc, disc_k, n_steps, n_adv, n_diff, n_rand, n_reuse, cos_sum,
                            max_steps, rng, goal, ended, total, trace_steps):
     """Steps of all B agents until one ends its episode.  Returns the number of agent 0's advised
-    steps written to ``trace_steps`` (their ``total`` step counts), or −1 on divergence."""
+    steps written to ``trace_steps`` (their ``total`` step counts), or −1 on divergence.
+
+    ``node_w`` (B, A, F) are the weights each agent consults: its SOM winner's (advice) or its
+    episode's library policy's (π-reuse, where ``reuse_ok``; ``psi_h`` is ψ_h, decayed by ``nu``
+    in place)."""
     B, A = W.shape[0], W.shape[1]
     act_s = np.zeros((B, max_active), np.int64)
     act_n = np.zeros((B, max_active), np.int64)
@@ -117,6 +125,7 @@ def _run_until_episode_end(W, pos, bits, moves, free_lo, free_hi, centers, radii
     q_adv = np.zeros((B, A))
     a_greedy = np.zeros(B, np.int64)
     a_adv = np.zeros(B, np.int64)
+    rows = np.zeros(B, np.int64)
     action = np.zeros(B, np.int64)
     src = np.zeros(B, np.int64)
     rew = np.zeros(B)
@@ -130,6 +139,22 @@ def _run_until_episode_end(W, pos, bits, moves, free_lo, free_hi, centers, radii
         greedy_batch(q, rng, a_greedy)
         if mode == 0:  # ε-greedy (ε = 0: the greedy control still draws, as the reference does)
             epsilon_greedy_draws(rng, eps, A, a_greedy, action, src)
+        elif mode == 2:  # π-reuse (agents.policy_reuse.PolicyReuse.select): ε-greedy, then reuse w.p. ψ_h
+            epsilon_greedy_draws(rng, eps, A, a_greedy, action, src)
+            k = 0
+            for b in range(B):
+                if rng.random() < psi_h[b] and reuse_ok[b]:
+                    rows[k] = b
+                    k += 1
+            if k > 0:  # the library policy's greedy action, ties drawn over the reusing rows only
+                for i in range(k):
+                    q_active(node_w, rows[i], act_s[rows[i]], na_s[rows[i]], q_adv[i])
+                greedy_batch(q_adv[:k], rng, a_adv[:k])
+                for i in range(k):
+                    action[rows[i]] = a_adv[i]
+                    src[rows[i]] = 3
+            for b in range(B):
+                psi_h[b] = psi_h[b] * nu
         else:  # SOM advice (Algorithm 2) with the episode's winner node
             any_adv = False
             u = np.empty(B)
@@ -181,6 +206,8 @@ def _run_until_episode_end(W, pos, bits, moves, free_lo, free_hi, centers, radii
                         n_trace += 1
                 elif src[b] == 1:
                     n_rand[b] += 1
+                elif src[b] == 3:
+                    n_reuse[b] += 1
         shift_next(na_s, act_s, na_n, act_n)
         if any_end:
             return n_trace
@@ -223,14 +250,20 @@ def learn_compiled(env, learner, target: int, strategy, n_episodes: int, rng: np
     goal, ended, total = np.zeros(B, bool), np.zeros(B, bool), np.zeros(1, np.int64)
 
     def advice_arrays():
-        if mode != _ADVICE:
-            return np.zeros((B, A, F)), np.zeros(B)
-        return inner._node_weights(inner._win).reshape(B, A, F).astype(np.float64), np.asarray(inner._cos, np.float64)
+        """(weights each agent consults (B, A, F), winner cosines, whether it reuses a library policy)."""
+        if mode == _ADVICE:
+            return (inner._node_weights(inner._win).reshape(B, A, F).astype(np.float64),
+                    np.asarray(inner._cos, np.float64), np.zeros(B, bool))
+        if mode == _REUSE and inner.n_policies:
+            ok = inner.choice >= 0
+            return np.ascontiguousarray(inner.library[np.where(ok, inner.choice, 0)], np.float64), np.zeros(B), ok
+        return np.zeros((B, A, F)), np.zeros(B), np.zeros(B, bool)
 
     env.reset(rng, np.ones(B, bool))
     tr.clear()
     strategy.start_episode(learner.weights(target), rng, None)
-    node_w, win_cos = advice_arrays()
+    node_w, win_cos, reuse_ok = advice_arrays()
+    psi_h, nu = (inner.psi_h, inner.nu) if mode == _REUSE else (np.zeros(B), 1.0)
     while True:
         active = done_eps < n_episodes
         if not active.any():
@@ -238,10 +271,11 @@ def learn_compiled(env, learner, target: int, strategy, n_episodes: int, rng: np
         n_trace = _run_until_episode_end(
             W, env.pos, env.bits, wa.moves, wa.free_lo, wa.free_hi, wa.centers, wa.radii, wa.req, wa.n_req, wa.rewards,
             wa.low, wa.scale, wa.top, wa.offset, wa.onehot, wa.n_env, wa.max_active,
-            mode, eps, node_w, win_cos, active,
+            mode, eps, node_w, win_cos, reuse_ok, psi_h, nu, active,
             cfg.alpha, gamma, cfg.gamma * cfg.lam, cfg.cut_traces, cfg.step_cap, cfg.trace == "accumulating",
             float(trace_floor), cfg.max_abs_value, tr.slot, tr.idx, tr.val, tr.n,
-            ret, disc, disc_k, n_steps, n_adv, n_diff, n_rand, cos_sum, max_steps, rng, goal, ended, total, trace_buf)
+            ret, disc, disc_k, n_steps, n_adv, n_diff, n_rand, n_reuse, cos_sum, max_steps, rng, goal, ended, total,
+            trace_buf)
         if n_trace < 0:
             raise DivergenceError(f"Q(λ) diverged: max |Q| > {cfg.max_abs_value:g} (compiled loop, α={cfg.alpha}, "
                                   f"trace={cfg.trace}, cut_traces={cfg.cut_traces})")
@@ -270,7 +304,9 @@ def learn_compiled(env, learner, target: int, strategy, n_episodes: int, rng: np
         env.reset(rng, mask)
         tr.clear(mask)
         strategy.start_episode(learner.weights(target), rng, mask)
-        node_w, win_cos = advice_arrays()
+        node_w, win_cos, reuse_ok = advice_arrays()
+        if mode == _REUSE:
+            psi_h = inner.psi_h  # start_episode rebinds it
         if progress is not None:
             progress(len(idx))
     return log

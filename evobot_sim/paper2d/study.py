@@ -231,7 +231,7 @@ def learn_batch(c: Paper2DConfig, world, spec, targets: np.ndarray, strategy, rn
     rec = EndMask(strategy)
     evaluate = DeferredEvaluation(c, world, spec, targets, eval_rng, rec)
     loop = learn
-    if c.engine == "numba":  # the compiled loop where it has a kernel; the reference elsewhere (PPR)
+    if c.engine == "numba":  # the compiled loop where it has a kernel; the reference elsewhere
         from evobot_sim.paper2d import fast_learn
 
         if fast_learn.compilable_strategy(strategy) is not None:
