@@ -4,6 +4,8 @@ What must be identical and what may not (agents/qlambda_numba.py explains why):
 
 * the world step, the features and the greedy evaluation: bit-identical, and the generator
   left in the same state;
+* PPR's π-reuse (a fixed library, no knowledge base trained on learned weights): every logged
+  array identical, on its own batch, on figure 5's target job and on the PPR golden;
 * the strategies without a knowledge base (ε-greedy, greedy, zero-init ε-greedy): every
   logged per-episode array identical; weights to 1e-12 (the Q sums' last bit).  (Over
   thousands of steps the greedy control's Q values of a looping state converge to −100
@@ -143,6 +145,29 @@ def test_ppr_logs_identically_on_both_paths(ppr_both_engines):
     for k in ("evaluation", "steps", "reuse", "random", "returns", "reached", "advice"):
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
     assert a["reuse"].sum() > 0 and a["random"].sum() > 0 and a["advice"].sum() == 0
+
+
+@pytest.mark.parametrize("n_policies", [0, 3])
+def test_ppr_loop_is_the_references_with_and_without_a_library(world, n_policies):
+    """learn_compiled vs agents.episodes.learn on one PPR batch: an empty library is ε-greedy with
+    PPR's extra draws; random library policies are reused (ψ = 1 at each episode start)."""
+    from agents.episodes import learn
+
+    spec = TINY.spec(world)
+    P = np.stack([world.layout.task_pattern(n) for n in ("task5", "task4", "task5")])
+    lib = np.random.default_rng(7).uniform(-1, 1, (n_policies, 9 * spec.n_features))
+    logs, weights = {}, {}
+    for loop in ("reference", "compiled"):
+        rng = np.random.default_rng(3)
+        learner = ParallelQLambda(3, 1, 9, spec.n_features, QLambdaConfig(cut_traces=True), rng)
+        env = GoalNav(world, spec, P, 3, per_agent=True)
+        fn = learn_compiled if loop == "compiled" else learn
+        logs[loop] = fn(env, learner, 0, EndMask(PolicyReuse(lib, 0.3)), 6, rng, max_steps=150)
+        weights[loop] = learner.W.copy()
+    for k in ("steps", "returns", "discounted", "reuse", "random", "reached"):
+        np.testing.assert_array_equal(getattr(logs["reference"], k), getattr(logs["compiled"], k), err_msg=k)
+    np.testing.assert_allclose(weights["reference"], weights["compiled"], rtol=1e-12, atol=1e-12)
+    assert (logs["reference"].reuse.sum() > 0) == (n_policies > 0)
 
 
 def test_kernel_path_reproduces_the_ppr_golden():
