@@ -27,7 +27,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from agents.exploration import EpsilonGreedy, SOMAdvice
+from agents.exploration import EpsilonGreedy, SOMAdvice, ZeroTieSOMAdvice
 from agents.gsom import GSOMConfig
 from agents.policy_reuse import PolicyReuse
 from agents.qlearning import DivergenceError, ParallelQLambda, QLambdaConfig
@@ -122,6 +122,8 @@ def test_som_strategies_identical_until_the_knowledge_base_differs(both_engines,
 def test_what_has_no_kernel_stays_on_the_reference():
     assert compilable_strategy(EndMask(EpsilonGreedy(0.1))) == 0
     assert compilable_strategy(EndMask(SOMAdvice([], 0.1, winner="episode"))) == 1
+    assert compilable_strategy(EndMask(ZeroTieSOMAdvice([], 0.1, winner="episode"))) == 1  # the zero-init control
+    assert compilable_strategy(ZeroTieSOMAdvice([], 0.1, winner="step")) is None
     assert compilable_strategy(SOMAdvice([], 0.1, winner="step")) is None  # Algorithm 2 as printed: per-step winner
     assert compilable_strategy(EndMask(PolicyReuse(np.zeros((2, 9, 4)), 0.1))) == 2  # PPR's π-reuse (figure 5)
 

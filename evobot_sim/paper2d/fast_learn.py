@@ -27,7 +27,7 @@ import numpy as np
 from numba import njit
 
 from agents.episodes import EpisodeLog
-from agents.exploration import ADVICE, GREEDY, RANDOM, REUSE, EpsilonGreedy, SOMAdvice
+from agents.exploration import ADVICE, GREEDY, RANDOM, REUSE, EpsilonGreedy, SOMAdvice, ZeroTieSOMAdvice
 from agents.policy_reuse import PolicyReuse
 from agents.qlambda_numba import TRACE_FLOOR, SparseTraces, greedy_batch, q_active, qlambda_step
 from agents.qlearning import DivergenceError
@@ -47,8 +47,10 @@ def compilable_strategy(strategy) -> int | None:
     s = strategy.inner if isinstance(strategy, EndMask) else strategy
     if type(s) is EpsilonGreedy:
         return _EPS_GREEDY
-    if isinstance(s, SOMAdvice) and type(s).select is SOMAdvice.select and s.winner_mode == "episode":
-        return _ADVICE  # SOMAdvice and ZeroTieSOMAdvice (whose extra draws happen in start_episode)
+    # SOMAdvice, and ZeroTieSOMAdvice: its select only hands the generator to the winner search, which
+    # with the per-episode winner runs in start_episode (in Python, with the reference's draws)
+    if type(s) in (SOMAdvice, ZeroTieSOMAdvice) and s.winner_mode == "episode":
+        return _ADVICE
     if type(s) is PolicyReuse:
         return _REUSE
     return None
