@@ -182,6 +182,16 @@ def test_kernel_path_reproduces_the_ppr_golden():
     assert [[str(x) for x in r] for r in got] == rows
 
 
+def test_every_q_strategy_of_the_study_runs_compiled():
+    """Under engine="numba" each Q-learning strategy of the study (controls included) takes the kernel:
+    a strategy that silently fell back to the reference would run ~50x slower at the paper's scale."""
+    from evobot_sim.paper2d.study import SF_STRATEGIES, exploration_for
+
+    for s in STRATEGIES:
+        if s not in SF_STRATEGIES:
+            assert compilable_strategy(EndMask(exploration_for(s, 0.3, [], Paper2DConfig().winner))) is not None, s
+
+
 def test_compiled_loop_raises_divergence_where_the_reference_does(world):
     spec = TINY.spec(world)
     cfg = QLambdaConfig(cut_traces=True, max_abs_value=1e-3)  # uniform initial weights exceed it at once

@@ -219,6 +219,14 @@ class DeferredEvaluation(BatchedEvaluation):
         return evaluate(W, self.spec, targets, self.rng, self.c.eval_starts, self.c.eval_horizon)
 
 
+def exploration_for(strategy: str, epsilon: float, sources=(), winner: str = "episode"):
+    """The exploration strategy of a Q-learning ``strategy`` name (not SFQL's): ε-greedy / greedy, or SOM advice."""
+    if strategy in BATCHED:
+        return EpsilonGreedy(0.0 if strategy == "greedy" else epsilon)
+    advice = ZeroTieSOMAdvice if strategy == "som_advice_zero" else SOMAdvice
+    return advice(sources, epsilon, winner=winner)
+
+
 def learn_batch(c: Paper2DConfig, world, spec, targets: np.ndarray, strategy, rng, eval_rng, trace: bool = False):
     """Learn each agent's own target pattern (rows of ``targets``) from scratch: (learner, log).
 
@@ -275,7 +283,7 @@ def _sequence_job(cfg: dict, patterns: list, strategy: str, epsilon: float, runs
     if strategy in SF_STRATEGIES:  # issue 18: successor features + GPI, its own sequential loop
         return sfql.sequence_job(c, patterns, strategy, epsilon, out, _names_of(c, patterns), rng, eval_rng, LOGGED)
     if strategy in BATCHED:  # no knowledge base: all K tasks at once, agent (k, r)
-        explore = EpsilonGreedy(0.0 if strategy == "greedy" else epsilon)
+        explore = exploration_for(strategy, epsilon)
         try:
             learner, log = learn_batch(c, world, spec, np.repeat(P, R, axis=0), explore, rng, eval_rng)
         except DivergenceError:
@@ -291,7 +299,6 @@ def _sequence_job(cfg: dict, patterns: list, strategy: str, epsilon: float, runs
     # first task from the randomly initialised 2x2 map (main_multiobj_SOM.m); so do we.
     first_maps = [_RandomMap(c.gsom.initial_nodes, A * F, np.random.default_rng([c.seed, 5, r])) for r in runs]
     names = _names_of(c, patterns)
-    advice = ZeroTieSOMAdvice if strategy == "som_advice_zero" else SOMAdvice
     order = list(range(K))
     if strategy == "som_advice_unrelated":  # sources first, then the target; the other tasks are skipped
         missing = [n for n in (*c.unrelated_sources, c.control_target) if n not in names]
@@ -309,7 +316,7 @@ def _sequence_job(cfg: dict, patterns: list, strategy: str, epsilon: float, runs
             for b, s in enumerate(sources):
                 out["target_kb"][: len(s.nodes), b] = s.nodes
             out["target_kb_tasks"] = np.array([[kb.n_tasks for kb in kbs]], np.int64)
-        explore = advice(sources, epsilon, winner=c.winner)
+        explore = exploration_for(strategy, epsilon, sources, c.winner)
         trace = bool(c.trace_task) and names[k] == c.trace_task
         try:
             learner, log = learn_batch(c, world, spec, np.repeat(P[k:k + 1], R, axis=0), explore, rng, eval_rng, trace)
