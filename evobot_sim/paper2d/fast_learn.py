@@ -2,8 +2,8 @@
 
 :func:`learn_compiled` has the signature and the results of :func:`agents.episodes.learn`
 for the study's case (B agents, one target task each, ε-greedy / greedy / SOM advice with
-the per-episode winner / PPR's π-reuse, replacing or accumulating traces, ``apply="all"``).  It composes
-the physics-free kernels of :mod:`agents.qlambda_numba` (Q values, greedy ties, the Q(λ)
+the per-episode winner / PPR's π-reuse, replacing or accumulating traces, ``apply="all"``).
+It composes the physics-free kernels of :mod:`agents.qlambda_numba` (Q values, greedy ties, the Q(λ)
 update) with the world's step of :mod:`evobot_sim.paper2d.world_kernel`:
 
 * **Inside the kernel** (:func:`_run_until_episode_end`): every step of every agent —
