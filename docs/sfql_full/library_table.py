@@ -6,22 +6,17 @@ import json, sys
 from evobot_sim.cli import build_parser
 from evobot_sim.commands.paper2d import _study
 from pathlib import Path
-from evobot_sim.paper2d import sfql_ppr
-from evobot_sim.paper2d.ppr import NEEDS_SF, PPR_SF_STRATEGIES, PPRConfig, _sources_job, _target_job
+from evobot_sim.paper2d.ppr import PPR_SF_STRATEGIES, PPRConfig, sources_jobs, target_jobs
 from evobot_sim.paper2d.sfql_report import COMPARED, METRICS, _q_before, _table, per_run
-from evobot_sim.runner import Job, _load, job_key
+from evobot_sim.runner import _load, job_key
 
 out = sys.argv[1]
 args = build_parser().parse_args(["paper2d", "ppr", "--full", "--sfql", "--out", out])
 p = PPRConfig(study=_study(args), source_episodes=1000, strategies=PPR_SF_STRATEGIES)
 cached = lambda job: _load(Path(out) / "jobs" / f"{job_key(job)}.npz")  # None if absent: nothing is computed here
-src = cached(Job(_sources_job, {"cfg": p.to_dict()}))
-sf = cached(Job(sfql_ppr.sources_job, {"cfg": p.to_dict()}))
+src, sf = (cached(j) for j in sources_jobs(p))
 res = {}
-for s in p.strategies:  # the jobs of evobot_sim.paper2d.ppr.ppr_results, read from the cache
-    job = (Job(sfql_ppr.target_job, {"cfg": p.to_dict(), "theta": sf["theta"].tolist(), "w": sf["w"].tolist(),
-                                     "strategy": s, "seed_index": PPR_SF_STRATEGIES.index(s)}) if s in NEEDS_SF else
-           Job(_target_job, {"cfg": p.to_dict(), "library": src["weights"].tolist(), "strategy": s}))
+for s, job in zip(p.strategies, target_jobs(p, src, sf)):  # the jobs of ppr.ppr_results, read from the cache
     if (r := cached(job)) is not None:
         res[s] = r
 print("strategies found:", list(res), file=sys.stderr)

@@ -121,21 +121,29 @@ def _target_job(cfg: dict, library: list, strategy: str) -> dict:
     return out
 
 
+def sources_jobs(p: PPRConfig) -> tuple[Job, Job]:
+    """The figure's two source jobs: PPR's library, and (issue 18) the sources' successor features."""
+    return (Job(_sources_job, {"cfg": p.to_dict()}, "sources"),
+            Job(sfql_ppr.sources_job, {"cfg": p.to_dict()}, "SF sources"))
+
+
+def target_jobs(p: PPRConfig, src: dict, sf: dict | None) -> list[Job]:
+    """One target job per strategy, in ``p.strategies`` order, from the sources' results."""
+    library = src["weights"].tolist()  # exact floats in JSON: the job key covers the library
+    return [Job(sfql_ppr.target_job, {"cfg": p.to_dict(), "theta": sf["theta"].tolist(), "w": sf["w"].tolist(),
+                                      "strategy": s, "seed_index": PPR_SF_STRATEGIES.index(s)}, s) if s in NEEDS_SF
+            else Job(_target_job, {"cfg": p.to_dict(), "library": library, "strategy": s}, s) for s in p.strategies]
+
+
 def ppr_results(p: PPRConfig, out: Path, workers: int = 2, backend: str = "process", progress: bool = True):
     """The figure's jobs (cached): (sources result, {strategy: target result}, SF sources result or None)."""
     load_layout(p.study.layout)
-    src = run_jobs([Job(_sources_job, {"cfg": p.to_dict()}, "sources")], out, 1, progress, "PPR sources", backend)[0]
-    library = src["weights"].tolist()  # exact floats in JSON: the job key covers the library
-    jobs = [Job(_target_job, {"cfg": p.to_dict(), "library": library, "strategy": s}, s) for s in p.strategies
-            if s not in NEEDS_SF]
+    src_job, sf_job = sources_jobs(p)
+    src = run_jobs([src_job], out, 1, progress, "PPR sources", backend)[0]
     sf = None
     if set(p.strategies) & set(NEEDS_SF):  # issue 18: the sources' successor features, same experience
-        sf = run_jobs([Job(sfql_ppr.sources_job, {"cfg": p.to_dict()}, "SF sources")], out, 1, progress, "SF sources",
-                      backend)[0]
-        jobs += [Job(sfql_ppr.target_job, {"cfg": p.to_dict(), "theta": sf["theta"].tolist(), "w": sf["w"].tolist(),
-                                           "strategy": s, "seed_index": PPR_SF_STRATEGIES.index(s)}, s)
-                 for s in p.strategies if s in NEEDS_SF]
-        jobs.sort(key=lambda j: p.strategies.index(j.kwargs["strategy"]))
+        sf = run_jobs([sf_job], out, 1, progress, "SF sources", backend)[0]
+    jobs = target_jobs(p, src, sf)
     res = run_jobs(jobs, out, workers, progress, "PPR target", backend)
     return src, dict(zip([j.kwargs["strategy"] for j in jobs], res)), sf
 
