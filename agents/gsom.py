@@ -208,7 +208,7 @@ class GSOM:
         if x.shape != (self.dim,):
             raise ValueError(f"x must have {self.dim} elements, got {x.size}")
         R, T = self._tables(sigma, kappa)
-        return self._present(x, float(x @ x), R, T)
+        return self._present(x, float(np.einsum("i,i->", x, x)), R, T)
 
     def _present(self, x: np.ndarray, xn2: float, R: int, T: tuple) -> tuple[int, float]:
         if self._buf is None:
@@ -302,7 +302,7 @@ class GSOM:
             col.fill(-1)
             u = np.unique(idx)
             col[u] = np.arange(u.size)
-            self._coef = CoefEngine(self._W, X[u], X[u] @ X[u].T)
+            self._coef = CoefEngine(self._W, X[u], np.einsum("ik,jk->ij", X[u], X[u]))
 
         self._materialise()
         if engine == "coef" and M <= D // 2:

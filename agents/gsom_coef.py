@@ -43,12 +43,12 @@ class CoefEngine:
     def __init__(self, W0: np.ndarray, X: np.ndarray, K: np.ndarray):
         N, M = W0.shape[0], X.shape[0]
         self.W0, self.X, self.K, self.side = W0, X, K, math.isqrt(N)
-        self.G0T, self.beta, self.C = X @ W0.T, np.ones(N), np.zeros((N, M))  # G0ᵀ = X·W0ᵀ, β, C
+        self.G0T, self.beta, self.C = np.einsum("mk,nk->mn", X, W0), np.ones(N), np.zeros((N, M))  # G0ᵀ = X·W0ᵀ, β, C
 
     def weights(self) -> np.ndarray:
         """Leave coefficient space: w_j = β_j·w0_j + Σ_m C_jm·x_m (a new array)."""
         W = self.beta[:, None] * self.W0
-        W += self.C @ self.X
+        W += np.einsum("nm,mk->nk", self.C, self.X)
         return W
 
     def present(self, m: int, R: int, T: tuple, step, out: np.ndarray) -> None:
@@ -72,4 +72,4 @@ class CoefEngine:
         """Exact |w_j|² = β_j²|w0_j|² + 2β_j·C_j·(X·w0_j) + C_j·K·C_jᵀ (a new array)."""
         K, G0, beta, C = self.K, self.G0T, self.beta, self.C
         w0 = np.einsum("ij,ij->i", self.W0, self.W0)
-        return beta * beta * w0 + 2.0 * beta * np.einsum("ij,ji->i", C, G0) + np.einsum("ij,ij->i", C @ K, C)
+        return beta * beta * w0 + 2.0 * beta * np.einsum("ij,ji->i", C, G0) + np.einsum("ij,ij->i", np.einsum("nm,ml->nl", C, K), C)

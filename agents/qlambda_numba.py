@@ -22,14 +22,12 @@ What is the same as the reference
           e   ← 0 if terminal else γλ e
 
       in the reference's floating-point order: ``(r + γ q') − q``, ``(α δ)·e``, then ``w +=``.
+    * **Q(s, ·)**, summed over the active features in ascending index order from 0.0, as the
+      reference sums it (:func:`agents.qlearning_dense.active_sum`; until 2026-12-24 the
+      reference used a BLAS matmul, whose grouping of the products depends on the CPU's
+      OpenBLAS kernel, and the two sums could differ in the last bit).
 
 What differs
-    * **Q(s, ·) is summed over the active features in ascending index order.**  The
-      reference's BLAS matmul adds the same few non-zero products in an order of its
-      own; the two sums can differ in the last bit (~1e-16 relative).  Such a difference
-      changes an action only where two Q values tie to that precision; the tests in
-      ``tests/test_kernels.py`` and ``tests/test_paper2d_kernel.py`` check where logs are
-      identical and bound the rest.
     * **Traces are sparse** (a list of the (action, feature) entries that are non-zero)
       instead of the dense (A, F) array: the same values, multiplied by γλ in the same
       order.  An entry is dropped (set to exactly 0) once it falls to ``trace_floor`` or
@@ -140,8 +138,7 @@ def greedy_batch(q, rng, out):
 def q_active(W, b, act, n_act, out_row):
     """Q(s, ·) of agent ``b`` (weights W (B, A, F)) at binary features with active indices ``act[:n_act]``.
 
-    Summed in ascending feature order (the reference's matmul may group the same products
-    differently: last-bit differences, see the module docstring).
+    Summed in ascending feature order from 0.0, as :func:`agents.qlearning_dense.active_sum` sums it.
     """
     A = W.shape[1]
     for a in range(A):

@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-__all__ = ["QLambdaConfig", "ParallelQLambda", "DivergenceError"]
+__all__ = ["QLambdaConfig", "ParallelQLambda", "DivergenceError", "active_sum"]
 
 
 class DivergenceError(FloatingPointError):
@@ -54,6 +54,22 @@ class QLambdaConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+def active_sum(W: np.ndarray, phi: np.ndarray) -> np.ndarray:
+    """Q = W·φ row by row: Σ_f W[b, k, f]·φ[b, f] over the non-zero f of each row, added in ascending f from 0.
+
+    ``W`` (B, K, F), ``phi`` (B, F) → (B, K).  No BLAS: the rounding of a BLAS product depends
+    on the kernel OpenBLAS picks for the CPU (Haswell and SkylakeX differ in the last bits),
+    and a last-bit difference at a near-tie sends a seeded run elsewhere, so the same seed
+    gave different runs on different machines (``docs/deviations.md``, "BLAS-free learning").
+    This is the order of the compiled loops (:func:`agents.qlambda_numba.q_active`) and of
+    :class:`~agents.qlearning_deferred.DeferredQLambda` (``np.add.at`` adds in index order).
+    """
+    rows, cols = np.nonzero(phi)
+    q = np.zeros(W.shape[:2])
+    np.add.at(q, rows, W[rows, :, cols] * phi[rows, cols][:, None])
+    return q
 
 
 def _raise_if_diverged(cfg: QLambdaConfig, worst: float) -> None:
@@ -108,7 +124,6 @@ class ParallelQLambda:
 
     def _alloc(self) -> None:
         self._tmp = np.empty_like(self.W)
-        self._xx = np.empty((self.B, self.F, 2))  # [phi | phi_next] columns for one matmul
         BT, AF = self.B * self.W.shape[1], self.A * self.F
         # (B·T, A·F) views for the single-agent path (W and E are replaced only by add_tasks, which calls _alloc)
         self._W2, self._E2, self._tmp2 = self.W.reshape(BT, AF), self.E.reshape(BT, AF), self._tmp.reshape(BT, AF)
@@ -135,11 +150,11 @@ class ParallelQLambda:
     def q(self, phi: np.ndarray) -> np.ndarray:
         """Q of every task and action: (B, T, A) for features ``phi`` (B, F)."""
         B, T = self.B, self.T
-        return np.matmul(self.W.reshape(B, T * self.A, self.F), phi[:, :, None]).reshape(B, T, self.A)
+        return active_sum(self.W.reshape(B, T * self.A, self.F), phi).reshape(B, T, self.A)
 
     def q_task(self, phi: np.ndarray, task: int) -> np.ndarray:
         """Q of one task: (B, A)."""
-        return np.matmul(self.W[:, task], phi[:, :, None])[..., 0]
+        return active_sum(self.W[:, task], phi)
 
     def weights(self, task: int) -> np.ndarray:
         """The (B, A, F) weights of one task (a view: treat it as read-only)."""
@@ -177,11 +192,9 @@ class ParallelQLambda:
         W, E = self.W, self.E
         B, T, A, F = W.shape
         terminal = np.asarray(terminal, bool)
-        # Q(s, .) and Q(s', .) of every task in one matmul: (B, T*A, 2)
-        xx = self._xx
-        xx[:, :, 0] = phi
-        xx[:, :, 1] = phi_next
-        qq = np.matmul(W.reshape(B, T * A, F), xx).reshape(B, T, A, 2)
+        # Q(s, .) and Q(s', .) of every task: (B, T, A, 2)
+        Wr = W.reshape(B, T * A, F)
+        qq = np.stack((active_sum(Wr, phi), active_sum(Wr, phi_next)), axis=-1).reshape(B, T, A, 2)
         # divergence: every Q(s, .), Q(s', .) of this step is checked (|δ| ≤ |r| + 2 max|Q|);
         # a NaN reward shows up in the next step's Q values, before anything is returned for storage
         _raise_if_diverged(cfg, np.abs(qq).max())
@@ -238,10 +251,8 @@ class ParallelQLambda:
         most of a step."""
         cfg, E = self.config, self.E
         T, A = self.W.shape[1], self.A
-        xx = self._xx[0]
-        xx[:, 0] = phi[0]
-        xx[:, 1] = phi_next[0]
-        qq = np.matmul(self._W2.reshape(T * A, self.F), xx)  # (T*A, 2)
+        Wr = self._W2.reshape(1, T * A, self.F)
+        qq = np.stack((active_sum(Wr, phi[:1]), active_sum(Wr, phi_next[:1])), axis=-1)[0]  # (T*A, 2)
         _raise_if_diverged(cfg, np.abs(qq).max())
         qq = qq.reshape(T, A, 2)
         q_sa = qq[:, a, 0]  # (T,)

@@ -21,8 +21,12 @@ def short(n_iter: int = 40, **kw) -> GSOMConfig:
 
 
 # ---------------------------------------------------------------- a plain reference Algorithm 1
-def reference_train(W: np.ndarray, X: np.ndarray, cfg: GSOMConfig, rng: np.random.Generator):
-    """Straightforward loops, same random-draw convention as agents.gsom."""
+def reference_train(W: np.ndarray, X: np.ndarray, cfg: GSOMConfig, rng: np.random.Generator, margins=None):
+    """Straightforward loops, same random-draw convention as agents.gsom.
+
+    ``margins`` (a list) receives each step's gap between the best and second-best cosine:
+    at a gap of an ulp two mathematically equal engines may pick different winners.
+    """
     W, M = W.copy(), len(X)
     e, E_prev, sizes = np.zeros(len(W)), 0.0, []
     order = rng.integers(0, M, size=cfg.n_iter) if cfg.schedule == "sample" else None
@@ -34,6 +38,8 @@ def reference_train(W: np.ndarray, X: np.ndarray, cfg: GSOMConfig, rng: np.rando
             x, s = X[m], math.isqrt(len(W))
             c = (W @ x) / np.linalg.norm(W, axis=1) / np.linalg.norm(x)
             win = int(np.argmax(c))
+            if margins is not None and len(c) > 1:
+                margins.append(float(c[win] - np.partition(c, -2)[-2]))
             tied = np.flatnonzero(c == c[win])
             if tied.size > 1:
                 win = int(tied[rng.integers(tied.size)])
@@ -92,12 +98,14 @@ def test_engine_matches_reference_with_growth(engine, schedule, new_error):
 @pytest.mark.parametrize("schedule", ["pass", "sample"])
 @pytest.mark.parametrize("M", [6, 60])  # basis = all inputs (M <= D/2) / blocks of upcoming draws
 def test_coefficient_engine_matches_reference(schedule, M):
-    X = np.random.default_rng(3).random((M, 40))
+    X = np.random.default_rng(5).random((M, 40))  # seed 3 had a winner margin of one ulp (M = 60, pass)
     cfg = short(30 if schedule == "pass" else 300, schedule=schedule, initial_nodes=9, growth_threshold=math.inf)
     W0 = np.random.default_rng(5).random((9, 40))
     g = GSOM(W0, cfg, rng=7)
     assert g.train(X, engine="coef").engine == "coef"
-    W_ref, _ = reference_train(W0, X, cfg, np.random.default_rng(7))
+    margins = []
+    W_ref, _ = reference_train(W0, X, cfg, np.random.default_rng(7), margins)
+    assert min(margins) > 1e-12  # no near-tie: the two engines' rounding cannot pick different winners
     np.testing.assert_allclose(g.nodes, W_ref, rtol=0, atol=1e-10)
     np.testing.assert_allclose(g.node_norms, np.linalg.norm(W_ref, axis=1), atol=1e-10)
 

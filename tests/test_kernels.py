@@ -1,11 +1,9 @@
 """The compiled Q(λ) / greedy kernels (agents.qlambda_numba) against the numpy reference.
 
 Same generator, same draws: the greedy tie-break must leave the generator in the state
-the reference leaves it in.  The Q(λ) step: traces exactly equal to the dense
-reference's (the same multiplications), weights and δ equal up to the last bit of the
-Q sums (the reference's BLAS groups the few non-zero products in an order of its own,
-see agents/qlambda_numba.py), so those are compared to 1e-12 relative — a wrong sign,
-a missed cut or a wrong step size is off by far more.
+the reference leaves it in.  The Q(λ) step: traces, weights and δ exactly equal to the
+dense reference's (the same multiplications, and the Q sums in the same order since the
+reference's BLAS matmul gave way to agents.qlearning_dense.active_sum).
 """
 
 from __future__ import annotations
@@ -81,9 +79,9 @@ def test_qlambda_step_matches_the_dense_reference(B, cut, floor):
             q_active(W, b, nxt[b][1], len(nxt[b][1]), q_n[b])
             d = qlambda_step(W, b, a[b], idx[b], len(idx[b]), q_s[b], q_n[b], r[b], term[b], cfg.alpha, cfg.gamma,
                              cfg.gamma * cfg.lam, cut, cfg.step_cap, False, floor, tr.slot, tr.idx, tr.val, tr.n)
-            assert d == pytest.approx(d_ref[b, 0], rel=1e-12, abs=1e-12)
+            assert d == d_ref[b, 0]
         phi, idx = zip(*nxt)
-    np.testing.assert_allclose(W, ref.W.reshape(B, A, F), rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(W, ref.W.reshape(B, A, F))
     if floor and not cut:  # the floor was reached: the reference holds entries the kernel dropped
         assert ((ref.E > 0) & (ref.E <= floor)).any()
     for b in range(B):

@@ -6,18 +6,11 @@ What must be identical and what may not (agents/qlambda_numba.py explains why):
   left in the same state;
 * PPR's π-reuse (a fixed library, no knowledge base trained on learned weights): every logged
   array identical, on its own batch, on figure 5's target job and on the PPR golden;
-* the strategies without a knowledge base (ε-greedy, greedy, zero-init ε-greedy): every
-  logged per-episode array identical; weights to 1e-12 (the Q sums' last bit).  (Over
-  thousands of steps the greedy control's Q values of a looping state converge to −100
-  for several actions — an exact tie for the reference, ±1 ulp for the kernel — and the
-  runs part there; these jobs are far too short for that: docs/deviations.md, issue 16.)
-* the SOM strategies: the first task identical (its advice comes from the random initial
-  map, the same on both paths).  Later tasks are advised by a GSOM trained on the learned
-  weights, which differ in the last bit; GSOM training can turn such a difference into a
-  different node (a winner flips), and from there the runs are different samples of the
-  same process.  So for them: the knowledge bases agree closely at the next task's start
-  (the winners' cosines to 1e-6), and the logs stay identical wherever the knowledge base
-  was the same.
+* every Q-learning strategy, with or without a knowledge base: every logged per-episode
+  array and every learned weight identical.  Since 2026-12-24 the reference sums Q(s, ·) in
+  the kernel's order (agents.qlearning_dense.active_sum) instead of by a BLAS matmul; before,
+  the two sums could differ in the last bit, a GSOM trained on such weights could pick
+  another winner, and the SOM strategies were identical only on their first task.
 """
 
 from __future__ import annotations
@@ -101,22 +94,21 @@ def test_strategies_without_a_knowledge_base_log_identically(both_engines, strat
     a, b = out[strategy, "numpy"], out[strategy, "numba"]
     for k in LOGGED:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
-    np.testing.assert_allclose(a["task_weights_run0"], b["task_weights_run0"], rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(a["task_weights_run0"], b["task_weights_run0"])
     assert a["steps"].sum() > 0 and (a["random"].sum() > 0) == (strategy != "greedy")
 
 
 @pytest.mark.parametrize("strategy", ["som_advice", "som_advice_zero", "som_advice_unrelated"])
-def test_som_strategies_identical_until_the_knowledge_base_differs(both_engines, strategy):
+def test_som_strategies_identical_on_both_paths(both_engines, strategy):
+    """Every task, the advised ones after the first included: the knowledge bases are the same."""
     names, out = both_engines
     a, b = out[strategy, "numpy"], out[strategy, "numba"]
     order = [names.index(n) for n in ("task2", "task3", "task5")] if strategy == "som_advice_unrelated" else range(5)
-    first, second = list(order)[:2]
-    for k in LOGGED:  # the first task: advised by the same random initial map
-        np.testing.assert_array_equal(a[k][first], b[k][first], err_msg=k)
-    assert a["advice"][first].sum() > 0
-    np.testing.assert_allclose(a["task_weights"][first], b["task_weights"][first], rtol=1e-12, atol=1e-12)
-    # the next task starts from knowledge bases trained on last-bit-different weights
-    np.testing.assert_allclose(a["winner_cos"][second][:, 0], b["winner_cos"][second][:, 0], rtol=0, atol=1e-6)
+    for k in LOGGED:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    np.testing.assert_array_equal(a["task_weights"], b["task_weights"])
+    later = list(order)[1:]
+    assert a["advice"][later].sum() > 0 and np.isfinite(a["winner_cos"][later]).any()  # knowledge-base advice ran
 
 
 def test_what_has_no_kernel_stays_on_the_reference():
@@ -168,7 +160,7 @@ def test_ppr_loop_is_the_references_with_and_without_a_library(world, n_policies
         weights[loop] = learner.W.copy()
     for k in ("steps", "returns", "discounted", "reuse", "random", "reached"):
         np.testing.assert_array_equal(getattr(logs["reference"], k), getattr(logs["compiled"], k), err_msg=k)
-    np.testing.assert_allclose(weights["reference"], weights["compiled"], rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(weights["reference"], weights["compiled"])
     assert (logs["reference"].reuse.sum() > 0) == (n_policies > 0)
 
 
@@ -216,18 +208,16 @@ def test_engine_is_checked_and_keyed():
 
 
 def test_kernel_path_reproduces_the_reference_goldens():
-    """tests/golden/sequence_returns.csv (written by the reference) from the compiled path: all of
-    ε-greedy, and SOM advice's first task (the rest is a different sample, see the module docstring)."""
+    """tests/golden/sequence_returns.csv (written by the reference) from the compiled path, every cell."""
     from evobot_sim import goldens
     from evobot_sim.paper2d.study import sequence_jobs
 
     header, rows = goldens._read(goldens.default_dir() / "sequence_returns.csv")
     c = dataclasses.replace(goldens.GOLDEN_STUDY, engine="numba")
     patterns, names = discover_tasks(c)
-    first = names[0]
-    want = {tuple(r[:4]): r[4:] for r in rows if r[0] == "epsilon_greedy" or r[1] == first}
+    want = {tuple(r[:4]): r[4:] for r in rows}
     got = {}
-    for s, pats in (("epsilon_greedy", patterns), ("som_advice", patterns[:1])):  # SOM: its first task only
+    for s, pats in (("epsilon_greedy", patterns), ("som_advice", patterns)):
         job = next(j for j in sequence_jobs(dataclasses.replace(c, strategies=(s,)), pats))
         m = job.fn(**job.kwargs)
         for k in range(len(pats)):

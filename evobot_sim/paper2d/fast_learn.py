@@ -17,8 +17,9 @@ update) with the world's step of :mod:`evobot_sim.paper2d.world_kernel`:
 
 Both sides draw from the one generator ``rng`` (numba reads and advances numpy's bit
 generator state), in the reference's order, so a seed fixes the same stream on both paths.
-The results are the reference's up to the Q sums' last bit (:mod:`agents.qlambda_numba`),
-which ``tests/test_paper2d_kernel.py`` measures on small seeded jobs of every strategy.
+The results are the reference's bit for bit (the Q sums in the same order,
+:mod:`agents.qlambda_numba`), which ``tests/test_paper2d_kernel.py`` checks on small seeded
+jobs of every strategy.
 """
 
 from __future__ import annotations

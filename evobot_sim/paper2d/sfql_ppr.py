@@ -2,8 +2,9 @@
 
 :func:`sources_job` learns the source tasks exactly as :func:`evobot_sim.paper2d.ppr._sources_job`
 (same seeds, same ε-greedy Q(λ), same evaluation: the library's weights come out bit for
-bit the same on the numpy engine; with ``engine="numba"`` PPR's sources run compiled and these do
-not, so the episode logs are the same and the weights agree to the Q sums' last bits) while
+bit the same; with ``engine="numba"`` PPR's sources run compiled and these do not, and since
+the reference sums Q in the kernel's order (2026-12-24) they are still the same bit for bit —
+before, they agreed to the Q sums' last bits) while
 :class:`_TeeLearner` learns, off-policy from the same transitions, each source's successor
 features and reward weights.  :func:`target_job` runs the SFQL agents on the target with those sources (:func:`evobot_sim.paper2d.sfql.learn_target`), or — ``gpi_advice`` —
 the target's Q(λ) learner as SOM advice's, whose ε-advice is GPI's action over those sources
