@@ -14,10 +14,15 @@ from .successor_features import SFConfig, SFQLAgent
 __all__ = ["SFLearner", "sf_config"]
 
 
-def sf_config(q: QLambdaConfig, oracle_w: bool = False) -> SFConfig:
-    """The SF learner at a Q(λ) learner's settings (α, γ, λ, cut traces, step cap); w fitted by least squares, or given."""
+def sf_config(q: QLambdaConfig, oracle_w: bool = False, refine: bool = True) -> SFConfig:
+    """The SF learner at a Q(λ) learner's settings (α, γ, λ, cut traces, step cap).
+
+    w fitted by least squares, or given (``oracle_w``); ``refine``: SFQL proper (the GPI-chosen
+    source is refined on the target's transitions, ``variant="sfql"``), else GPI over frozen
+    sources (``variant="gpi"``).
+    """
     return SFConfig(alpha=q.alpha, gamma=q.gamma, lam=q.lam, cut_traces=q.cut_traces, step_cap=q.step_cap,
-                    variant="sfql", w_rule="oracle" if oracle_w else "lstsq")
+                    variant="sfql" if refine else "gpi", w_rule="oracle" if oracle_w else "lstsq")
 
 
 class _LazyWeights:

@@ -18,7 +18,8 @@ COLOURS = {"epsilon_greedy": "tab:gray", "som_advice": "tab:blue", "som_advice_k
            "epsilon_greedy_zero": "black", "som_advice_zero": "tab:cyan", "som_advice_unrelated": "tab:red",
            "som_advice_never_cut": "tab:olive", "epsilon_greedy_never_cut": "tab:brown",
            # issue 18: SFQL and GPI advice
-           "sfql": "magenta", "sfql_oracle_w": "tab:pink", "gpi_advice": "darkgoldenrod"}
+           "sfql": "magenta", "sfql_oracle_w": "tab:pink", "gpi_advice": "darkgoldenrod",
+           "sfql_frozen": "darkviolet"}
 
 
 def save(fig, path: str | Path) -> Path:

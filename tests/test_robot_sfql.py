@@ -222,5 +222,18 @@ def test_with_the_online_learner_sfql_keeps_the_log_without_changing_the_sources
 
 
 def test_the_sf_strategies_are_appended():
-    assert STRATEGIES[-3:] == ("sfql", "sfql_oracle_w", "gpi_advice")
-    assert STRATEGIES.index("som_advice_td") == 8  # the earlier arms keep their rng seeds
+    assert STRATEGIES[-4:] == ("sfql", "sfql_oracle_w", "gpi_advice", "sfql_frozen")
+    assert STRATEGIES.index("som_advice_td") == 8 and STRATEGIES.index("gpi_advice") == 11  # earlier arms keep their seeds
+
+
+def test_the_frozen_arm_never_refines_a_source_and_sfql_does(sfql_study):
+    """``sfql_frozen`` is the ``sfql`` arm without SFQL's refinement of the GPI-chosen source."""
+    from evobot_sim.studies.robot_sfql import sf_config, sfql_target_job
+
+    out, _ = sfql_study
+    assert sf_config(TINY, "sfql_frozen").variant == "gpi" and sf_config(TINY, "sfql").variant == "sfql"
+    res = {s: sfql_target_job(TINY.to_dict(), s, 0, str(out / "successor_features.npz")) for s in ("sfql", "sfql_frozen")}
+    frozen, proper = res["sfql_frozen"], res["sfql"]
+    assert (frozen["source_refinements"] == 0).all() and frozen["advice_share"].max() > 0  # sources still win GPI
+    assert proper["source_refinements"].sum() > 0
+    assert (frozen["steps"] == TINY.steps(TINY.run_s)).all()

@@ -27,7 +27,7 @@ from agents.successor_features import (RewardModel, SFConfig, SFQLAgent, Success
 from evobot_sim import goldens
 from evobot_sim.paper2d.fast_sfql import learn_compiled_sfql, sfql_compilable
 from evobot_sim.paper2d.nav import EndMask
-from evobot_sim.paper2d.sfql import SFGoalNav, SFLearner, reward_features
+from evobot_sim.paper2d.sfql import SFGoalNav, SFLearner, learn_target, reward_features
 from evobot_sim.paper2d.study import LOGGED, Paper2DConfig, _sequence_job, discover_tasks
 from evobot_sim.paper2d.world import KinematicWorld2D
 
@@ -251,7 +251,7 @@ def test_what_has_no_kernel_is_refused(world):
         learn_compiled_sfql(env, mk(w_rule="sgd"), 0, EndMask(EpsilonGreedy(0.3)), 1, np.random.default_rng(0))
 
 
-@pytest.mark.parametrize("strategy", ["sfql", "sfql_oracle_w"])
+@pytest.mark.parametrize("strategy", ["sfql", "sfql_oracle_w", "sfql_frozen"])
 def test_study_sequence_job_identical_on_both_paths(strategy):
     patterns, _ = discover_tasks(TINY)
     out = {e: _sequence_job(dataclasses.replace(TINY, engine=e).to_dict(), [list(p) for p in patterns], strategy,
@@ -259,7 +259,30 @@ def test_study_sequence_job_identical_on_both_paths(strategy):
     a, b = out["numpy"], out["numba"]
     for k in (*LOGGED, "task_weights", "evaluation_before", "gpi_source_share", "source_refinements", "diverged"):
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
-    assert a["steps"].sum() > 0 and a["source_refinements"].sum() > 0
+    assert a["steps"].sum() > 0 and np.nansum(a["gpi_source_share"][1:]) > 0  # the sources win GPI maxima
+    assert (a["source_refinements"].sum() > 0) == (strategy != "sfql_frozen")  # and only SFQL proper refines them
+
+
+@pytest.mark.parametrize("engine", ["numpy", "numba"])
+def test_frozen_sources_keep_their_psi_and_sfql_refines_them(world, engine):
+    """``sfql_frozen`` is ``sfql`` without the refinement: the same sources' Θ come out untouched."""
+    c = dataclasses.replace(TINY, engine=engine)
+    spec = c.spec(world)
+    patterns, names = discover_tasks(c)
+    P = np.asarray(patterns, np.float64)
+    rf = reward_features(world, P)
+    first, _, _ = learn_target(c, world, spec, rf, np.repeat(P[:1], 2, axis=0), 0, None, "sfql", c.epsilon,
+                               np.random.default_rng(1), np.random.default_rng(2))
+    sets = [first.learned_set(b, names[0], rf.names, spec.fingerprint) for b in range(2)]
+    before = np.stack([s.theta for s in sets])  # (B, 1, A, F, d): the one source, task 1's ψ
+    agents = {s: learn_target(c, world, spec, rf, np.repeat(P[1:2], 2, axis=0), 1, sets, s, c.epsilon,
+                              np.random.default_rng(3), np.random.default_rng(4))[0] for s in ("sfql", "sfql_frozen")}
+    frozen, proper = agents["sfql_frozen"], agents["sfql"]
+    assert frozen.cfg.variant == "gpi" and proper.cfg.variant == "sfql"
+    np.testing.assert_array_equal(frozen.theta[:, :1], before)
+    assert frozen.source_updates.sum() == 0 and frozen.gpi_source_steps.sum() > 0
+    assert proper.source_updates.sum() > 0 and not np.array_equal(proper.theta[:, :1], before)
+    assert not np.array_equal(frozen.theta[:, 1], before[:, -1])  # its own ψ (started as a copy) learns
 
 
 def test_kernel_path_reproduces_the_reference_golden():

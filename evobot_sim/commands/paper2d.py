@@ -53,7 +53,7 @@ FULL = {
 #: the learning figures' strategies: the paper's two and the greedy control (issue 6)
 FIGURE_STRATEGIES = ("epsilon_greedy", "som_advice", "greedy")
 #: issue 18's strategies (evobot_sim.paper2d.sfql.SF_STRATEGIES; not imported here: the CLI starts fast)
-SF_STRATEGIES = ("sfql", "sfql_oracle_w")
+SF_STRATEGIES = ("sfql", "sfql_oracle_w", "sfql_frozen")
 PPR_SOURCE_EPISODES = {False: 30, True: 1000}
 SCALING = {False: dict(n_tasks=40, steps=3000), True: dict(n_tasks=1000, steps=10_000)}
 FIGURES = ("som-map", "returns", "advice", "sweep", "ppr", "scaling", "growth", "controls", "gsom-rules", "sfql")
@@ -99,8 +99,8 @@ def register(sub) -> None:
             f.add_argument("--bins", type=int, default=None, help="bins per dimension (default 100; tabular: 30)")
         if name in SFQL_FIGURES:
             f.add_argument("--sfql", action="store_true",
-                           help="also run SFQL (successor features + GPI; w fitted, and with the true w; ppr: and "
-                                "GPI advice); with --engine numba SFQL's target learning and GPI evaluation run compiled")
+                           help="also run SFQL (successor features + GPI; w fitted, with the true w, and with "
+                                "frozen sources; ppr: and GPI advice); with --engine numba SFQL's target learning and GPI evaluation run compiled")
         if name == "sfql":
             f.add_argument("--sequence-episodes", type=int, default=None,
                            help="episodes per task of the sequential setting (default: --episodes)")

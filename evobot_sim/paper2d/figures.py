@@ -45,6 +45,7 @@ _LABEL = {"epsilon_greedy": "ε-greedy", "som_advice": "SOM advice", "ppr": "PPR
           "som_advice_never_cut": "SOM advice, never-cut traces",
           "epsilon_greedy_never_cut": "ε-greedy, never-cut traces",
           "sfql": "SFQL (SF + GPI, w fitted)", "sfql_oracle_w": "SFQL, true w",
+          "sfql_frozen": "SFQL, frozen sources (GPI only)",
           "gpi_advice": "GPI advice (ε-advice by GPI, w fitted)"}
 #: the short names of the comparisons in JSON keys
 _SHORT = {"epsilon_greedy": "egreedy", "greedy": "greedy", "ppr": "ppr"}

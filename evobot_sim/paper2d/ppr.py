@@ -16,7 +16,7 @@ advice, the SOM "derived from the same set of policies".  Here:
 Returns are the paper's per-episode greedy evaluation, plotted against episodes and
 against environment steps (issue 6).  ``greedy`` (ε = 0, uniform initial weights) is the
 control the paper left out; the CLI adds it (``PPR_STRATEGIES``), the config's default
-keeps the paper's three.  ``sfql``/``sfql_oracle_w`` (issue 18, :mod:`~evobot_sim.paper2d.sfql`)
+keeps the paper's three.  ``sfql``/``sfql_oracle_w``/``sfql_frozen`` (issue 18, :mod:`~evobot_sim.paper2d.sfql`)
 take their sources' successor features from the same ε-greedy source experience.  All hyperparameters are in :class:`PPRConfig`.
 """
 
@@ -49,7 +49,7 @@ PPR_PAPER = ("ppr", "som_advice", "epsilon_greedy")
 PPR_STRATEGIES = PPR_PAPER + ("greedy",)
 #: with issue 18's SFQL strategies (``--sfql``) and GPI advice (ε-advice by GPI over the sources'
 #: successor features: :class:`agents.gpi_advice.GPIAdvice`); their seeds use their index here
-PPR_SF_STRATEGIES = PPR_STRATEGIES + ("sfql", "sfql_oracle_w", "gpi_advice")
+PPR_SF_STRATEGIES = PPR_STRATEGIES + ("sfql", "sfql_oracle_w", "gpi_advice", "sfql_frozen")
 #: the strategies that need the sources' successor features (figure 5's SF sources job)
 NEEDS_SF = sfql.SF_STRATEGIES + ("gpi_advice",)
 

@@ -19,7 +19,9 @@ evaluation as every other strategy:
 
 Strategies (:data:`SF_STRATEGIES`): ``sfql`` — SFQL proper (sources refined on the target's
 transitions), w fitted by least squares; ``sfql_oracle_w`` — the same with the target's true
-w (zero-shot transfer).  In the sequential study a run's sources are the sets it learned
+w (zero-shot transfer); ``sfql_frozen`` — ``sfql`` with the sources frozen (GPI over fixed
+source ψ and the target's own learned ψ, ``variant="gpi"``): the control that tells what the
+refinement of the sources does.  In the sequential study a run's sources are the sets it learned
 on its earlier tasks (Algorithm 3); in figure 5 they are learned by
 :func:`evobot_sim.paper2d.sfql_ppr.sources_job` from the *same* ε-greedy experience as the PPR library (the library's Q(λ) weights come
 out bit for bit the same; ψ_j follows the greedy policy of the evolving Q_j, off-policy).
@@ -48,7 +50,7 @@ from evobot_sim.runner import report_progress
 __all__ = ["SF_STRATEGIES", "SFGoalNav", "SFLearner", "GPIEvaluation", "evaluate_gpi", "sf_config",
            "reward_features", "learn_target", "sequence_job"]
 
-SF_STRATEGIES = ("sfql", "sfql_oracle_w")
+SF_STRATEGIES = ("sfql", "sfql_oracle_w", "sfql_frozen")
 
 
 def reward_features(world: KinematicWorld2D, patterns) -> RewardFeatures:
@@ -57,8 +59,8 @@ def reward_features(world: KinematicWorld2D, patterns) -> RewardFeatures:
 
 
 def sf_config(c, strategy: str) -> SFConfig:
-    """The SF learner at the study's Q(λ) settings (:func:`agents.sfql_learner.sf_config`); w by strategy."""
-    return _sf_config(c.qlambda, strategy == "sfql_oracle_w")
+    """The SF learner at the study's Q(λ) settings (:func:`agents.sfql_learner.sf_config`); w and refinement by strategy."""
+    return _sf_config(c.qlambda, strategy == "sfql_oracle_w", refine=strategy != "sfql_frozen")
 
 
 class SFGoalNav(GoalNav):

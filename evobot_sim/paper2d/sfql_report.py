@@ -49,7 +49,7 @@ from evobot_sim.results import mean_ci95, welch_ci95, write_csv, write_figure
 
 __all__ = ["fig_sfql", "SEQUENCE_STRATEGIES", "METRICS"]
 
-SEQUENCE_STRATEGIES = ("epsilon_greedy", "som_advice", "greedy", "sfql", "sfql_oracle_w")
+SEQUENCE_STRATEGIES = ("epsilon_greedy", "som_advice", "greedy") + SF_STRATEGIES
 _KEYS = ("evaluation", "returns", "steps", "reached", "evaluation_before", "gpi_source_share")
 METRICS = ("before", "after_first", "auc", "online", "steps_per_episode", "share_capped")
 #: the strategies whose differences to every other are tabulated: SFQL's two, and GPI advice (library only)

@@ -35,9 +35,10 @@ the paper left out, appended so the first two keep their seeds and numbers):
     knowledge base built only from ``unrelated_sources`` (tasks 2 and 3): the same
     sequence restricted to those tasks, sources first, then the target; the other tasks
     are not learned (their arrays stay NaN/0).
-``sfql``, ``sfql_oracle_w``
+``sfql``, ``sfql_oracle_w``, ``sfql_frozen``
     issue 18's peer: successor features + GPI (Barreto et al. 2017), each run's sources
-    its own earlier tasks; w fitted online, or the true w (:mod:`evobot_sim.paper2d.sfql`;
+    its own earlier tasks; w fitted online, or the true w, or fitted with the sources frozen
+    (no SFQL refinement) (:mod:`evobot_sim.paper2d.sfql`;
     ``engine="numba"`` runs its compiled loop, :mod:`evobot_sim.paper2d.fast_sfql`).
 
 One *job* = one strategy × one ε × a chunk of runs, batched into one numpy computation;
@@ -78,7 +79,7 @@ __all__ = ["Paper2DConfig", "discover_tasks", "run_sequences", "run_paper2d", "m
 PAPER_STRATEGIES = ("epsilon_greedy", "som_advice")
 #: every strategy; new ones go at the END (rng seeds use ``STRATEGIES.index``)
 STRATEGIES = PAPER_STRATEGIES + ("greedy", "epsilon_greedy_zero", "som_advice_zero", "som_advice_unrelated",
-                                 "sfql", "sfql_oracle_w")
+                                 "sfql", "sfql_oracle_w", "sfql_frozen")
 #: strategies without a knowledge base: all tasks learned at once as independent agents
 BATCHED = ("epsilon_greedy", "greedy", "epsilon_greedy_zero")
 #: strategies whose learners start from zero weights

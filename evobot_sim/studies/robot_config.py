@@ -27,13 +27,15 @@ STRATEGIES = ("epsilon_greedy", "som_advice", "som_advice_kb_update", "greedy",
               "fixed_source", "unrelated_kb", "som_advice_td",
               # issue 18: successor features + GPI (robot_sfql.py); *_oracle_w: the target's true reward weights;
               # gpi_advice: SOM advice's ε-advice chosen by GPI over the sources' ψ (agents/gpi_advice.py)
-              "sfql", "sfql_oracle_w", "gpi_advice")
+              "sfql", "sfql_oracle_w", "gpi_advice",
+              # sfql_frozen: sfql with the sources frozen (GPI only, no SFQL refinement)
+              "sfql_frozen")
 SOURCE_LEARNERS = ("online", "fqi")
 DEFAULT_STRATEGIES = STRATEGIES[:4]
 ADVISED = ("som_advice", "som_advice_kb_update", "som_advice_zero", "fixed_source", "unrelated_kb", "som_advice_td")
 CONTROLS = ("fixed_source", "unrelated_kb")  # need more than the study's knowledge base
 ZERO_INIT = ("epsilon_greedy_zero", "som_advice_zero")
-SFQL = ("sfql", "sfql_oracle_w", "gpi_advice")  # need the sources' successor features from step 1 (robot_sfql.py)
+SFQL = ("sfql", "sfql_oracle_w", "gpi_advice", "sfql_frozen")  # need the sources' successor features from step 1 (robot_sfql.py)
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,8 @@ The target arms (:func:`sfql_target_job`)
     the 2D study's settings), w by ridge least squares on the
     observed rewards, SFQL proper (the GPI-chosen source refined on target transitions);
     ε-greedy around the GPI policy with the study's ε.  ``sfql_oracle_w``: the same with the
-    target's true w (zero-shot transfer).  Budget, seeds and outputs are the other arms':
+    target's true w (zero-shot transfer); ``sfql_frozen``: ``sfql`` with the sources frozen
+    (GPI over the fixed source ψ and the target's own, no refinement).  Budget, seeds and outputs are the other arms':
     ``run_s`` per target, rng (seed, 3, STRATEGIES.index, run), a fresh world per target.
     ``advice_share`` is the share of steps whose GPI maximum was won by a *source* policy
     (SFQL's analogue of an advised step); ``winner_cos`` is NaN (no SOM).
@@ -132,8 +133,8 @@ def write_source_sf(path: Path, explored: dict, names, targets, fingerprint: str
 
 
 def sf_config(c: RobotStudyConfig, strategy: str) -> SFConfig:
-    """The SF learner at the study's Q(λ) settings (:func:`agents.sfql_learner.sf_config`); w by strategy (as in 2D)."""
-    return _sf_config(c.qlambda, strategy == "sfql_oracle_w")
+    """The SF learner at the study's Q(λ) settings (:func:`agents.sfql_learner.sf_config`); w and refinement by strategy (as in 2D)."""
+    return _sf_config(c.qlambda, strategy == "sfql_oracle_w", refine=strategy != "sfql_frozen")
 
 
 class _SFRobotTask:

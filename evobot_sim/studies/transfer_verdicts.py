@@ -30,7 +30,7 @@ from evobot_sim.results import mean_ci95, welch_ci95, write_csv
 
 __all__ = ["transfer_verdicts"]
 
-BASES = ("som_advice", "som_advice_td", "sfql", "sfql_oracle_w", "gpi_advice")  # sfql*, gpi_advice: issue 18
+BASES = ("som_advice", "som_advice_td", "sfql", "sfql_oracle_w", "gpi_advice", "sfql_frozen")  # sfql*, gpi_advice: issue 18
 #: per run and target: the return, the goals reached, and the penalised steps (−100: close to an obstacle or held
 #: by the gating).  Every run has the same number of steps, so a return difference is exactly
 #: 110 · Δgoals − 90 · Δpenalised: it says whether an arm gained by reaching goals or by keeping off the walls.
