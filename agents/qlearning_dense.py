@@ -84,7 +84,7 @@ def _step_size(cfg: QLambdaConfig, rows: np.ndarray, vals: np.ndarray, B: int):
     if not cfg.step_cap:
         return cfg.alpha
     if B == 1:  # one agent: a Python scalar (the same number for binary features; ~10x cheaper)
-        return min(cfg.alpha, 1.0 / max(float(vals @ vals), 1e-12))
+        return min(cfg.alpha, 1.0 / max(float(np.einsum("i,i->", vals, vals)), 1e-12))  # no BLAS (active_sum)
     sq = np.bincount(rows, weights=vals * vals, minlength=B)  # ‖φ(s)‖² per agent
     return np.minimum(cfg.alpha, 1.0 / np.maximum(sq, 1e-12))[:, None]
 
