@@ -107,3 +107,16 @@ def test_cli_rejects_bad_arguments(capsys):
     assert main(["paper2d", "returns", "--epsilon", "1.5", "--out", "/nonexistent/x"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and "--workers" in err[0] and "--epsilon" in err[1]
+
+
+def test_sweep_cli_with_sfql_runs_every_sf_strategy(tmp_path, capsys):
+    """``paper2d sweep --sfql``: the three SF strategies beside the Q strategies, every ε, with differences."""
+    assert main(["paper2d", "sweep", "--sfql", "--runs", "2", "--episodes", "2", "--max-steps", "40", "--engine", "numba",
+                 "--no-progress", "--json", "--out", str(tmp_path)]) == 0
+    s = json.loads(capsys.readouterr().out)
+    r = rows(tmp_path / "sweep.csv")
+    sf = ("sfql", "sfql_oracle_w", "sfql_frozen")
+    assert {x["strategy"] for x in r} == {"epsilon_greedy", "som_advice", "greedy", *sf}
+    assert len(r) == 5 * 4 * 6
+    for name in sf:
+        assert set(s[f"auc_som_minus_{name}"]["task5"]) == {"0.1", "0.3", "0.5", "1.0"}
