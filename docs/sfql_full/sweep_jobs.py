@@ -3,8 +3,9 @@
 The full command also recomputes the sweep's Q jobs (> 80 CPU-min), and an SF job (10 runs,
 one random stream: 12–20 min on a shared core at ε ≤ 0.5) cannot be split.  This script
 builds the *same* job list as the CLI (the CLI's own config builder, so the same kwargs and
-cache keys) and runs only the jobs asked for, smallest ε first; ``evobot-sim paper2d sweep --full --sfql --out OUT`` then reuses every finished job
-from ``OUT/jobs`` (the keys hold the code version, so only at the same code).  It also
+cache keys) and runs only the jobs asked for, smallest ε first; ``evobot-sim paper2d sweep
+--full --sfql --out OUT`` then reuses every finished job from ``OUT/jobs`` (the keys hold the
+code version, so only at the same code).  It also
 writes ``OUT/sfql_runs.csv``: per SF job, task and run, the numbers of the sweep table
 (AUC, online return, steps, capped episodes; NaN for a task the study reports as diverged),
 from the cached results, for ``docs/sfql_full/sweep_table.py``.
