@@ -62,9 +62,11 @@ def active_sum(W: np.ndarray, phi: np.ndarray) -> np.ndarray:
     ``W`` (B, K, F), ``phi`` (B, F) → (B, K).  No BLAS: the rounding of a BLAS product depends
     on the kernel OpenBLAS picks for the CPU (Haswell and SkylakeX differ in the last bits),
     and a last-bit difference at a near-tie sends a seeded run elsewhere, so the same seed
-    gave different runs on different machines (``docs/deviations.md``, "BLAS-free learning").
-    This is the order of the compiled loops (:func:`agents.qlambda_numba.q_active`) and of
-    :class:`~agents.qlearning_deferred.DeferredQLambda` (``np.add.at`` adds in index order).
+    gave different runs on different machines (``docs/deviations.md``, "Results that do not
+    depend on the CPU").  This is the order of the compiled loops
+    (:func:`agents.qlambda_numba.q_active`) and of :class:`~agents.qlearning_deferred.DeferredQLambda`
+    (``np.add.at`` adds in index order).  Measured cost: 10–18 µs more per reference step than
+    the matmul (two sums of 4–5 active features; B = 1 … 10 agents).
     """
     rows, cols = np.nonzero(phi)
     q = np.zeros(W.shape[:2])
