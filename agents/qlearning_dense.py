@@ -56,7 +56,7 @@ class QLambdaConfig:
         return asdict(self)
 
 
-def active_sum(W: np.ndarray, phi: np.ndarray) -> np.ndarray:
+def active_sum(W: np.ndarray, phi: np.ndarray, nz: tuple | None = None) -> np.ndarray:
     """Q = W·φ row by row: Σ_f W[b, k, f]·φ[b, f] over the non-zero f of each row, added in ascending f from 0.
 
     ``W`` (B, K, F), ``phi`` (B, F) → (B, K).  No BLAS: the rounding of a BLAS product depends
@@ -65,10 +65,11 @@ def active_sum(W: np.ndarray, phi: np.ndarray) -> np.ndarray:
     gave different runs on different machines (``docs/deviations.md``, "Results that do not
     depend on the CPU").  This is the order of the compiled loops
     (:func:`agents.qlambda_numba.q_active`) and of :class:`~agents.qlearning_deferred.DeferredQLambda`
-    (``np.add.at`` adds in index order).  Measured cost: 10–18 µs more per reference step than
-    the matmul (two sums of 4–5 active features; B = 1 … 10 agents).
+    (``np.add.at`` adds in index order).  ``nz``: ``np.nonzero(phi)`` if the caller has it.
+    Measured cost: 10–18 µs more per reference step than the matmul (two sums of 4–5 active
+    features; B = 1 … 10 agents).
     """
-    rows, cols = np.nonzero(phi)
+    rows, cols = np.nonzero(phi) if nz is None else nz
     q = np.zeros(W.shape[:2])
     np.add.at(q, rows, W[rows, :, cols] * phi[rows, cols][:, None])
     return q
@@ -195,8 +196,8 @@ class ParallelQLambda:
         B, T, A, F = W.shape
         terminal = np.asarray(terminal, bool)
         # Q(s, .) and Q(s', .) of every task: (B, T, A, 2)
-        Wr = W.reshape(B, T * A, F)
-        qq = np.stack((active_sum(Wr, phi), active_sum(Wr, phi_next)), axis=-1).reshape(B, T, A, 2)
+        Wr, nz = W.reshape(B, T * A, F), np.nonzero(phi)
+        qq = np.stack((active_sum(Wr, phi, nz), active_sum(Wr, phi_next)), axis=-1).reshape(B, T, A, 2)
         # divergence: every Q(s, .), Q(s', .) of this step is checked (|δ| ≤ |r| + 2 max|Q|);
         # a NaN reward shows up in the next step's Q values, before anything is returned for storage
         _raise_if_diverged(cfg, np.abs(qq).max())
@@ -221,7 +222,7 @@ class ParallelQLambda:
 
         # trace of the taken action: e_t[a] <- phi (replacing) or += phi (accumulating),
         # written only at the non-zero features (one fancy assignment of shape (k, T))
-        rows, cols = np.nonzero(phi if active is None else phi * active[:, None])
+        rows, cols = nz if active is None else np.nonzero(phi * active[:, None])
         vals = phi[rows, cols]
         acts = a[rows]
         if cfg.trace == "replacing":
@@ -253,8 +254,9 @@ class ParallelQLambda:
         most of a step."""
         cfg, E = self.config, self.E
         T, A = self.W.shape[1], self.A
-        Wr = self._W2.reshape(1, T * A, self.F)
-        qq = np.stack((active_sum(Wr, phi[:1]), active_sum(Wr, phi_next[:1])), axis=-1)[0]  # (T*A, 2)
+        Wr, cols = self._W2.reshape(1, T * A, self.F), phi[0].nonzero()[0]
+        qq = np.stack((active_sum(Wr, phi[:1], (np.zeros_like(cols), cols)), active_sum(Wr, phi_next[:1])),
+                      axis=-1)[0]  # (T*A, 2)
         _raise_if_diverged(cfg, np.abs(qq).max())
         qq = qq.reshape(T, A, 2)
         q_sa = qq[:, a, 0]  # (T,)
@@ -266,7 +268,6 @@ class ParallelQLambda:
         if cfg.cut_traces:
             for t in (q_sa < q_max[:, 0]).nonzero()[0].tolist():
                 self._E2[t].fill(0.0)
-        cols = phi[0].nonzero()[0]
         vals = phi[0, cols]
         if cfg.trace == "replacing":
             E[0, :, a, cols] = vals[:, None]

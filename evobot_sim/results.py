@@ -17,7 +17,7 @@ import numpy as np
 from agents.atomic_io import atomic_write_json, atomic_write_text
 from evobot_sim import plots
 
-__all__ = ["mean_ci95", "paired_auc", "welch_ci95", "versions", "write_csv", "write_figure", "write_summary"]
+__all__ = ["mean_ci95", "paired_auc", "welch_ci95", "welch_half_width", "t95", "versions", "write_csv", "write_figure", "write_summary"]
 
 # two-sided 95% Student-t critical values for n-1 degrees of freedom (n = 2..30), else normal
 _T95 = [12.71, 4.30, 3.18, 2.78, 2.57, 2.45, 2.36, 2.31, 2.26, 2.23, 2.20, 2.18, 2.16, 2.14, 2.13, 2.12, 2.11, 2.10,
@@ -31,8 +31,12 @@ def mean_ci95(x: np.ndarray) -> tuple[float, float]:
     n = len(x)
     if n < 2:
         return (float(x.mean()) if n else float("nan")), float("nan")
-    t = _T95[n - 2] if n - 2 < len(_T95) else 1.96
-    return float(x.mean()), float(t * x.std(ddof=1) / np.sqrt(n))
+    return float(x.mean()), float(t95(n) * x.std(ddof=1) / np.sqrt(n))
+
+
+def t95(n: int) -> float:
+    """The two-sided 95 % Student-t critical value for the mean of ``n`` runs (n − 1 degrees of freedom)."""
+    return _T95[n - 2] if n - 2 < len(_T95) else 1.96
 
 
 def versions() -> dict:
@@ -49,11 +53,15 @@ def welch_ci95(xa: np.ndarray, xb: np.ndarray) -> float:
     """Half-width of the 95 % Welch t interval of mean(xa) - mean(xb) (independent samples; NaN if n < 2)."""
     xa, xb = np.asarray(xa, float), np.asarray(xb, float)
     if len(xa) > 1 and len(xb) > 1:
-        va, vb = xa.var(ddof=1) / len(xa), xb.var(ddof=1) / len(xb)
-        df = (va + vb) ** 2 / max(va**2 / (len(xa) - 1) + vb**2 / (len(xb) - 1), 1e-300)
-        t = _T95[min(int(df), len(_T95)) - 1] if df >= 1 and int(df) - 1 < len(_T95) else 1.96
-        return float(t * np.sqrt(va + vb))
+        return welch_half_width(xa.var(ddof=1) / len(xa), len(xa), xb.var(ddof=1) / len(xb), len(xb))
     return float("nan")
+
+
+def welch_half_width(va: float, na: int, vb: float, nb: float) -> float:
+    """The 95 % Welch t half-width from the variances of the two means (va = s_a²/n_a) and the run counts."""
+    df = (va + vb) ** 2 / max(va**2 / (na - 1) + vb**2 / (nb - 1), 1e-300)
+    t = _T95[min(int(df), len(_T95)) - 1] if df >= 1 and int(df) - 1 < len(_T95) else 1.96
+    return float(t * np.sqrt(va + vb))
 
 
 def paired_auc(a: np.ndarray, b: np.ndarray) -> dict:

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from evobot_sim import plots
-from evobot_sim.results import _T95, mean_ci95, versions, write_csv
+from evobot_sim.results import mean_ci95, t95, versions, welch_half_width, write_csv
 from agents.atomic_io import atomic_write_json
 
 DOCS = Path(__file__).resolve().parent.parent
@@ -43,16 +43,9 @@ METRICS = {"auc": ("auc", "auc_som_minus_egreedy"),
            "steps_per_episode": ("steps_per_episode", "steps_per_episode_som_minus_egreedy")}
 
 
-def t95(n: int) -> float:
-    return _T95[n - 2] if n - 2 < len(_T95) else 1.96
-
-
 def welch(ma, ha, na, mb, hb, nb) -> tuple[float, float]:
     """(ma − mb, 95 % Welch half-width) from two means, their 95 % half-widths and run counts."""
-    va, vb = (ha / t95(na)) ** 2, (hb / t95(nb)) ** 2
-    df = (va + vb) ** 2 / max(va**2 / (na - 1) + vb**2 / (nb - 1), 1e-300)
-    t = _T95[min(int(df), len(_T95)) - 1] if df >= 1 and int(df) - 1 < len(_T95) else 1.96
-    return ma - mb, float(t * np.sqrt(va + vb))
+    return ma - mb, welch_half_width((ha / t95(na)) ** 2, na, (hb / t95(nb)) ** 2, nb)
 
 
 def main(out: str, runs_csvs: list[str]) -> dict:
