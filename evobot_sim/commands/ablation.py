@@ -22,7 +22,7 @@ from dataclasses import replace
 
 from agents.qlearning.fqi import FQIConfig
 
-from evobot_sim.commands.demo import add_kb_rule_arguments, add_protocol_argument, kb_rule_fields
+from evobot_sim.commands.demo import STARTS_OPTIONS, add_kb_rule_arguments, add_protocol_argument, kb_rule_fields
 from evobot_sim.errors import InputError
 from evobot_sim.ray_backend import add_address_argument
 from evobot_sim.studies.robot_study import SOURCE_LEARNERS, STRATEGIES
@@ -69,7 +69,7 @@ def run(args) -> int:
     over = {"representations": args.representations, "arenas": args.arenas, "strategies": args.strategies,
             "targets": args.targets, "budgets_s": args.budgets, "runs": args.runs, "explore_s": args.explore_s,
             "physics": args.physics, "source_starts": args.source_starts, "source_learner": args.source_learner,
-            "protocol": args.protocol}
+            "protocol": args.protocol, **{k: getattr(args, k) for k in STARTS_OPTIONS}}
     kw = dict(FULL) if args.full else {}
     kw.update(kb_rule_fields(args))
     if args.source_gamma is not None:

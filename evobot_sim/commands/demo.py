@@ -91,13 +91,24 @@ def add_kb_rule_arguments(p) -> None:
                    help="vigilance of a retentive --kb-rule, in (0, 1] (default 0.95)")
 
 
+STARTS_OPTIONS = ("start_min_m", "start_max_m", "episode_s")  # --protocol starts (controlled_starts.py)
+
+
 def add_protocol_argument(p) -> None:
     """``--protocol``: the target protocol (RobotStudyConfig.protocol)."""
     p.add_argument("--protocol", choices=PROTOCOLS, default="paper",
-                   help="target protocol: 'paper' (default: return and goals of each learning run, Section 4.2) or "
+                   help="target protocol: 'paper' (default: return and goals of each learning run, Section 4.2), "
                         "'eval' (the same runs plus greedy evaluation episodes of the learner's weights at fixed "
-                        "points of each run from fixed starts: goals reached and time to the goal; "
-                        "docs/deviations.md)")
+                        "points of each run from fixed starts: goals reached and time to the goal) or 'starts' "
+                        "(the same arms and budget, every episode from a start at a controlled path distance from "
+                        "the goal, timed out after --episode-s: goals, reach share, time to the goal; the protocol "
+                        "in which both positive controls are seen; docs/deviations.md)")
+    p.add_argument("--start-min-m", type=float, default=None, metavar="M",
+                   help="--protocol starts: shortest path length from a start to the goal (default 0.2)")
+    p.add_argument("--start-max-m", type=float, default=None, metavar="M",
+                   help="--protocol starts: longest path length from a start to the goal (default 0.6)")
+    p.add_argument("--episode-s", type=float, default=None, metavar="S",
+                   help="--protocol starts: an episode times out after this many seconds (default 30)")
 
 
 def kb_rule_fields(args) -> dict:
@@ -157,7 +168,8 @@ def _configs(args) -> dict:
                    localization=args.localization, protocol=args.protocol, **kb_rule_fields(args))
     if not args.full:
         base = replace(base, strategies=DEMO_STRATEGIES, **DEMO)
-    for name in ("explore_s", "runs", "run_s", "physics", "strategies", "eval_points", "eval_starts", "eval_horizon_s"):
+    for name in ("explore_s", "runs", "run_s", "physics", "strategies", "eval_points", "eval_starts", "eval_horizon_s",
+                 *STARTS_OPTIONS):
         v = getattr(args, name, None)
         if v is not None:
             base = replace(base, **{name: tuple(v) if name == "strategies" else v})

@@ -153,6 +153,15 @@ class GoalField:
         self.next[~np.isfinite(cost)] = -1
         self.next[g] = g
 
+    def path_length(self, xy) -> float:
+        """The length in m of the field's path from ``xy`` to the goal (inf where the goal is out of reach):
+        from ``xy`` to its cell's successor, along the cells' centres, then to the goal point."""
+        cells = self.path(self.grid.cell(xy))
+        if cells[-1] != self.goal_cell:
+            return math.inf
+        pts = [np.asarray(xy, float), *(self.grid.centre(c) for c in cells[1:]), self.goal]
+        return float(sum(math.dist(a, b) for a, b in zip(pts, pts[1:])))
+
     def path(self, start: tuple[int, int], max_len: int = 100_000) -> list:
         """The cells from ``start`` (or its nearest free cell) to the goal cell, following the field."""
         c = self.grid.nearest_free(start)

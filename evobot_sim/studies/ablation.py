@@ -44,7 +44,7 @@ from agents.qlearning.qlambda import QLambdaConfig
 
 from evobot_sim import plots
 from evobot_sim.results import mean_ci95, paired_auc, versions, write_csv, write_summary
-from evobot_sim.studies.evaluation import EVAL_MEASURES, eval_measure
+from evobot_sim.studies.power import protocol_measures, run_measure
 from evobot_sim.studies.report import arm_of
 from evobot_sim.studies.robot_study import (RobotStudyConfig, _explore_job, _save_source_weights, _target_jobs,
                                             arena_summary, check_goals, check_sources, source_names)
@@ -79,6 +79,9 @@ class AblationConfig:
     kb_rule: str = "paper"  # the knowledge base's growth rule (RobotStudyConfig.kb_rule)
     kb_rho: float = 0.95
     protocol: str = "paper"  # the target protocol of every cell (RobotStudyConfig.protocol)
+    start_min_m: float = RobotStudyConfig.start_min_m  # "starts": the controlled start distances and time-out
+    start_max_m: float = RobotStudyConfig.start_max_m
+    episode_s: float = RobotStudyConfig.episode_s
 
     def __post_init__(self) -> None:
         b = tuple(float(x) for x in self.budgets_s)
@@ -106,7 +109,8 @@ class AblationConfig:
                                 source_starts=self.source_starts, source_horizon_s=self.source_horizon_s,
                                 arena_poses=self.arena_poses, source_learner=self.source_learner,
                                 fqi=self.fqi, qlambda=self.qlambda, gsom=self.gsom, kb_rule=self.kb_rule,
-                                kb_rho=self.kb_rho, protocol=self.protocol)
+                                kb_rho=self.kb_rho, protocol=self.protocol, start_min_m=self.start_min_m,
+                                start_max_m=self.start_max_m, episode_s=self.episode_s)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -217,10 +221,9 @@ def _report(cfg: AblationConfig, out: Path, studies, jobs, results, source, aren
                     mean, hw = mean_ci95(w[key])
                     entry[key] = [round(mean, 2), round(hw, 2)]
                 entry["goals"] = round(float(goals.mean()), 2)
-                if cfg.protocol == "eval":  # the evaluation episodes' measures (evaluation.py), mean and 95 % CI
-                    for m in EVAL_MEASURES:
-                        mean, hw = mean_ci95(np.array([eval_measure(r, m, k, hz) for r in mine]))
-                        entry[m] = [round(mean, 3), round(hw, 3) if np.isfinite(hw) else None]
+                for m in protocol_measures(cfg.protocol)[1:]:  # the protocol's own measures, mean and 95 % CI
+                    mean, hw = mean_ci95(np.array([run_measure(r, m, k, hz) for r in mine]))
+                    entry[m] = [round(mean, 3), round(hw, 3) if np.isfinite(hw) else None]
                 table[f"{_cell_name(*c)}:{st}:{target}"] = entry
                 rows.append([c[1], c[0], target, st, len(mine), *entry["first"], *entry["all"], *entry["last"],
                              entry["goals"], source[c]["transfer_evaluable"], arena_check[c[1]]["close_share"]])

@@ -12,7 +12,8 @@ n₁, n₂ (the normal-limit constant 1.96 + 0.8416 = 2.80 at large ν).  A meas
 MDD is "not detectable with this protocol", not "absent".
 
 :func:`power_table` is the study's table of it: every arm's gain over ε-greedy in goals per run
-(and, under the "eval" protocol, in the evaluation measures of :mod:`evobot_sim.studies.evaluation`)
+(and, under the "eval" protocol, in the evaluation measures of :mod:`evobot_sim.studies.evaluation`;
+under "starts", in the reach share and time to the goal of :mod:`evobot_sim.studies.controlled_starts`)
 beside its 95 % Welch half-width and its MDD, in ``power.csv`` and the summary's ``power``.
 
 The t quantile is :func:`scipy.stats.t.ppf` when scipy is installed; otherwise the Cornish–Fisher
@@ -28,6 +29,7 @@ from statistics import NormalDist
 import numpy as np
 
 from evobot_sim.results import write_csv
+from evobot_sim.studies.controlled_starts import STARTS_MEASURES, starts_measure
 from evobot_sim.studies.evaluation import EVAL_MEASURES, eval_measure
 
 try:
@@ -35,9 +37,25 @@ try:
 except ImportError:  # scipy is not a dependency of the package: the expansion below stands in
     _stats = None
 
-__all__ = ["mdd_row", "power_table", "t_quantile", "visibility", "welch_df", "welch_mdd"]
+__all__ = ["LOWER_IS_BETTER", "mdd_row", "power_table", "protocol_measures", "run_measure", "t_quantile", "visibility",
+           "welch_df", "welch_mdd"]
 
 BASELINE = "epsilon_greedy"
+LOWER_IS_BETTER = ("eval_time_s", "time_to_goal_s")  # the times to the goal
+
+
+def protocol_measures(protocol: str) -> list[str]:
+    """The per-run measures a protocol reports: goals per run, and its own (evaluation or controlled starts)."""
+    return ["goals"] + {"eval": list(EVAL_MEASURES), "starts": list(STARTS_MEASURES)}.get(protocol, [])
+
+
+def run_measure(run: dict, measure: str, k: int, control_hz: float) -> float:
+    """One run's measure on target ``k``: the goals, or one of the protocols' own measures."""
+    if measure == "goals":
+        return float(run["goals"][k])
+    if measure in STARTS_MEASURES:
+        return starts_measure(run, measure, k)
+    return eval_measure(run, measure, k, control_hz)
 
 
 def welch_df(va: float, na: int, vb: float, nb: int) -> float:
@@ -98,12 +116,10 @@ def power_table(cfg, out, arms, by) -> dict:
     runs = {a: [by[(a, r)] for r in range(cfg.runs) if (a, r) in by] for a in arms}
     if not runs.get(BASELINE):
         return {}
-    measures = ["goals"] + (list(EVAL_MEASURES) if cfg.protocol == "eval" else [])
+    measures = protocol_measures(cfg.protocol)
 
     def values(a: str, m: str, k: int) -> np.ndarray:
-        if m == "goals":
-            return np.array([float(r["goals"][k]) for r in runs[a]])
-        return np.array([eval_measure(r, m, k, cfg.control_hz) for r in runs[a]])
+        return np.array([run_measure(r, m, k, cfg.control_hz) for r in runs[a]])
 
     table, rows = {}, []
     for k, t in enumerate(cfg.targets):
@@ -135,7 +151,7 @@ def visibility(table: dict, arms=("own_goal_source", "planner_advice")) -> dict:
         measures = list(next(iter(per.values())))
         out[a] = {}
         for m in measures:
-            good = "lower" if m == "eval_time_s" else "higher"
+            good = "lower" if m in LOWER_IS_BETTER else "higher"
             seen = [t for t, e in per.items() if e[m].get("verdict") == good]
             out[a][m] = {"targets_seen": seen, "every_target": len(seen) == len(per)}
     return out

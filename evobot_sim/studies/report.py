@@ -14,6 +14,7 @@ from evobot_sim import plots
 from evobot_sim.render_panel import SomPanel
 from evobot_sim.results import mean_ci95, versions, write_csv, write_plot
 from evobot_sim.results import write_summary as _write_summary
+from evobot_sim.studies.controlled_starts import starts_table
 from evobot_sim.studies.evaluation import EVAL_MEASURES, eval_measure
 from evobot_sim.studies.power import power_table, visibility
 from evobot_sim.studies.robot_config import SFQL
@@ -150,6 +151,8 @@ def write_report(cfg, out: Path, layout, names, explored, kb, jobs, results) -> 
     extra["power_visibility"] = visibility(extra["power"])  # which measures see the positive controls' gains
     if cfg.protocol == "eval":
         extra["evaluation"] = _eval_table(cfg, out, strategies, by)
+    if cfg.protocol == "starts":
+        extra["controlled_starts"] = starts_table(cfg, out, strategies, by)
     if any(s in SFQL for s in strategies):  # jump-start and the psi fit's time
         from evobot_sim.studies.robot_sfql import sfql_report
 

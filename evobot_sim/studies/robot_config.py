@@ -45,8 +45,10 @@ SFQL = ("sfql", "sfql_oracle_w", "gpi_advice", "sfql_frozen")  # need the source
 POSITIVE_CONTROLS = ("own_goal_source", "planner_advice")  # arms that certainly carry knowledge of the target's goal
 #: "paper": the paper's target protocol (Section 4.2: the return and the goals of each run); "eval": the same
 #: learning runs, plus greedy evaluation episodes of the learner's weights at fixed points of each run from a fixed
-#: set of starts (as the 2D study's evaluation curves, Section 4.1; evaluation.py)
-PROTOCOLS = ("paper", "eval")
+#: set of starts (as the 2D study's evaluation curves, Section 4.1; evaluation.py); "starts": the same arms and
+#: budget, every target episode from a start at a controlled path distance from the goal and at most episode_s
+#: long (controlled_starts.py)
+PROTOCOLS = ("paper", "eval", "starts")
 
 
 @dataclass(frozen=True)
@@ -95,6 +97,11 @@ class RobotStudyConfig:
     eval_points: int = 3
     eval_starts: int = 8
     eval_horizon_s: float = 60.0
+    # "starts": every target episode starts at a path length in [start_min_m, start_max_m] from the goal and
+    # ends at it or after episode_s
+    start_min_m: float = 0.2
+    start_max_m: float = 0.6
+    episode_s: float = 30.0
 
     def __post_init__(self) -> None:
         if self.representation not in ROBOT_REPRESENTATIONS:
@@ -108,6 +115,9 @@ class RobotStudyConfig:
             raise ValueError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
         if min(self.eval_points, self.eval_starts, self.own_goal_starts) < 1 or not self.eval_horizon_s > 0:
             raise ValueError("eval_points, eval_starts and own_goal_starts must be >= 1 and eval_horizon_s > 0")
+        if not (0 <= self.start_min_m < self.start_max_m) or not self.episode_s > 0:
+            raise ValueError(f"need 0 <= start_min_m < start_max_m and episode_s > 0, got {self.start_min_m}, "
+                             f"{self.start_max_m}, {self.episode_s}")
         self.growth_rule  # a bad kb_rule or kb_rho: ValueError naming it
 
     @property

@@ -68,6 +68,7 @@ from agents.sf.successor_features import SFConfig, SFQLAgent, SuccessorFeatures
 from agents.sf.sf_file import load_successor_features, save_successor_features
 
 from evobot_sim.robot.reward import reward_features as robot_reward_features
+from evobot_sim.studies.controlled_starts import ControlledStarts, episode_cap, record_starts, starts_for
 from evobot_sim.studies.robot_config import REGISTRY, SFQL, RobotStudyConfig, make_env
 
 __all__ = ["JUMPSTART_S", "goal_bits", "reward_features", "source_successor_features", "write_source_sf",
@@ -141,13 +142,15 @@ class _SFRobotTask:
 
     n_agents, n_actions = 1, 5
 
-    def __init__(self, env, seed: int, rf: RewardFeatures, targets):
+    def __init__(self, env, seed: int, rf: RewardFeatures, targets, starts: ControlledStarts | None = None):
         self.env, self._seed, self._info, self.rf, self.targets = env, seed, None, rf, tuple(targets)
         self.rewards: list[float] = []
         self.cumulant = np.zeros((1, rf.d))
+        self._starts = starts
 
     def reset(self, rng, mask):
-        _, self._info = self.env.reset(seed=self._seed)
+        options = None if self._starts is None else {"start": self._starts()}
+        _, self._info = self.env.reset(seed=self._seed, options=options)
         self._seed = None
 
     def features(self):
@@ -175,18 +178,20 @@ def sfql_target_job(cfg: dict, strategy: str, run: int, sf_path: str) -> dict:
            "kb_nodes": np.full(T, J, np.int64), "source_refinements": np.zeros(T, np.int64),
            "w_final": np.zeros((T, rf.d)), "w_true": np.zeros((T, rf.d))}
     if strategy == "gpi_advice":
-        return _gpi_advice_job(c, src, rf, out, n, rng, sf_path)
+        return _gpi_advice_job(c, src, rf, out, n, rng, sf_path, run)
     scfg = sf_config(c, strategy)
     for k, target in enumerate(c.targets):
         env = make_env(c, target, n)
         F, A = _check_shape(src, env, rf, sf_path)
         w_true = rf.weights(J + k)
         agent = SFQLAgent(src, 1, A, F, rf.d, J + k, scfg, w0=w_true if scfg.w_rule == "oracle" else None)
-        task = _SFRobotTask(env, int(rng.integers(2**31)), rf, c.targets)
-        log = learn(task, SFLearner(agent, task), 0, EpsilonGreedy(c.epsilon), n, rng, max_steps=n, step_budget=n)
+        starts, cap = starts_for(c, env, target, k, run), episode_cap(c, n)
+        task = _SFRobotTask(env, int(rng.integers(2**31)), rf, c.targets, starts)
+        log = learn(task, SFLearner(agent, task), 0, EpsilonGreedy(c.epsilon), n, rng, max_steps=cap, step_budget=n)
         agent.check_finite()
         env.close()
         steps = _record(out, k, log, task, n)
+        record_starts(out, k, log, starts, cap, c.control_hz)
         out["advice_share"][k] = agent.gpi_source_steps[0] / max(1, steps)
         out["source_refinements"][k] = agent.source_updates[0]
         out["w_final"][k], out["w_true"][k] = agent.w[0], w_true
@@ -213,7 +218,7 @@ def _record(out: dict, k: int, log, task, n: int) -> int:
 
 
 def _gpi_advice_job(c: RobotStudyConfig, src: SuccessorFeatures, rf: RewardFeatures, out: dict, n: int, rng,
-                    sf_path: str) -> dict:
+                    sf_path: str, run: int) -> dict:
     """``gpi_advice``'s T1..T3: :mod:`evobot_sim.studies.target_runs`' Q(λ) arm with :class:`GPIAdvice` as exploration."""
     J = src.n_policies
     out["advised_by"] = np.zeros((len(c.targets), J), np.int64)
@@ -221,12 +226,14 @@ def _gpi_advice_job(c: RobotStudyConfig, src: SuccessorFeatures, rf: RewardFeatu
         env = make_env(c, target, n)
         F, A = _check_shape(src, env, rf, sf_path)
         learner = make_learner(1, 1, A, F, c.qlambda, rng)  # the draws of target_runs: weights, then the task seed
-        task = _SFRobotTask(env, int(rng.integers(2**31)), rf, c.targets)
+        starts, cap = starts_for(c, env, target, k, run), episode_cap(c, n)
+        task = _SFRobotTask(env, int(rng.integers(2**31)), rf, c.targets, starts)
         explore = GPIAdvice(src, c.epsilon, cumulant=lambda: task.cumulant)
-        log = learn(task, learner, 0, explore, n, rng, max_steps=n, step_budget=n)
+        log = learn(task, learner, 0, explore, n, rng, max_steps=cap, step_budget=n)
         learner.check_finite()
         env.close()
         steps = _record(out, k, log, task, n)
+        record_starts(out, k, log, starts, cap, c.control_hz)
         out["advice_share"][k] = log.advice[0].sum() / max(1, steps)
         out["advised_by"][k] = explore.advised_by[0]
         out["w_final"][k], out["w_true"][k] = explore.w[0], rf.weights(J + k)

@@ -8,6 +8,8 @@ advice, a fixed one-node knowledge base, or the planner's advice), :func:`agents
 so a run's result depends on nothing but its arguments (not on the worker it falls on).
 Under ``protocol="eval"`` the run also holds greedy evaluation episodes of the learner's
 weights at fixed points of the run (:mod:`evobot_sim.studies.evaluation`); the learning is the same.
+Under ``protocol="starts"`` every episode starts at a controlled path distance from the goal and
+times out after ``episode_s`` (:mod:`evobot_sim.studies.controlled_starts`).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from agents.som.knowledge_base import KnowledgeBase
 from agents.qlearning.qlambda import make_learner
 
 from evobot_sim.robot.planner import Planner
+from evobot_sim.studies.controlled_starts import ControlledStarts, episode_cap, record_starts, starts_for
 from evobot_sim.studies.evaluation import EvalTap, checkpoints, eval_starts, evaluate_snapshots
 from evobot_sim.studies.planner_check import PlannerAdvice
 from evobot_sim.studies.robot_config import ADVISED, REGISTRY, SFQL, ZERO_INIT, RobotStudyConfig, make_env
@@ -36,12 +39,13 @@ class _RobotTask:
 
     n_agents, n_actions = 1, 5
 
-    def __init__(self, env, seed: int):
-        self.env, self._seed, self._info = env, seed, None
+    def __init__(self, env, seed: int, starts: ControlledStarts | None = None):
+        self.env, self._seed, self._info, self._starts = env, seed, None, starts
         self.rewards: list[float] = []  # every step's reward, in order (the budget windows)
 
     def reset(self, rng, mask):
-        _, self._info = self.env.reset(seed=self._seed)
+        options = None if self._starts is None else {"start": self._starts()}
+        _, self._info = self.env.reset(seed=self._seed, options=options)
         self._seed = None  # later re-placements continue the env's own seeded stream
 
     @property
@@ -102,13 +106,15 @@ def target_job(cfg: dict, strategy: str, run: int, kb_path: str, kb_sha: str, so
         eval_at, P, S, H = checkpoints(n, c.eval_points), c.eval_points, c.eval_starts, c.steps(c.eval_horizon_s)
         out["eval_reached"], out["eval_steps"] = np.zeros((T, P, S), bool), np.zeros((T, P, S), np.int64)
         out["eval_at_s"] = np.array(eval_at, float) / c.control_hz
+    cap = episode_cap(c, n)  # "starts": episodes time out after episode_s (controlled_starts.py)
     qcfg = dataclasses.replace(c.qlambda, init="zeros") if strategy in ZERO_INIT else c.qlambda
     for k, target in enumerate(c.targets):
         env = make_env(c, target, n)  # a fresh PyBullet world for every target of every run
         learner = make_learner(1, 1, env.action_space.n, env.feature_spec.n_features, qcfg, rng)
         if own is not None:
             kb = own[target]
-        task = _RobotTask(env, int(rng.integers(2**31)))
+        starts = starts_for(c, env, target, k, run)  # None but under "starts"
+        task = _RobotTask(env, int(rng.integers(2**31)), starts)
         if strategy == "som_advice_td":
             explore = TDSelectedAdvice(kb, c.epsilon, gamma=c.qlambda.gamma)
         elif strategy == "planner_advice":
@@ -120,7 +126,7 @@ def target_job(cfg: dict, strategy: str, run: int, kb_path: str, kb_sha: str, so
             explore = EpsilonGreedy(0.0 if strategy == "greedy" else c.epsilon)
         if evaluated:
             explore = EvalTap(explore, eval_at[:-1])
-        log = learn(task, learner, 0, explore, n, rng, max_steps=n, step_budget=n, trace_agent0=strategy in ADVISED)
+        log = learn(task, learner, 0, explore, n, rng, max_steps=cap, step_budget=n, trace_agent0=strategy in ADVISED)
         if strategy in ADVISED and log.trace["step"]:
             at = np.array(log.trace["step"]) - 1
             out["trace_winner"][k, at], out["trace_cos"][k, at] = log.trace["winner"], log.trace["cosine"]
@@ -136,6 +142,7 @@ def target_job(cfg: dict, strategy: str, run: int, kb_path: str, kb_sha: str, so
                                                                               eval_starts(c.seed, k, S), H, ties)
             eval_env.close()
         used = log.steps[0] > 0
+        record_starts(out, k, log, starts, cap, c.control_hz)
         out["return"][k] = log.returns[0, used].sum()
         out["goals"][k] = int(log.reached[0, used].sum())
         out["advice_share"][k] = log.advice[0].sum() / max(1, log.steps[0].sum())
