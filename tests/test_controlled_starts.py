@@ -110,3 +110,17 @@ def test_the_starts_options_reach_the_config_of_study_demo_and_ablation():
     assert (a.protocol, a.start_max_m) == ("starts", 0.5)
     with pytest.raises(ValueError, match="start_min_m < start_max_m"):
         RobotStudyConfig(protocol="starts", start_min_m=0.6, start_max_m=0.2)
+
+
+def test_the_checks_reach_is_tabulated_against_the_path_length(starts_runs):
+    s, d = starts_runs
+    table = s[1]["reach_distance"]
+    assert set(table) == {"sources", "own_goal", "planner"}
+    for check, tasks in table.items():
+        for task, policies in tasks.items():
+            for policy, cells in policies.items():
+                starts = sum(n for _, _, n, _ in cells)
+                assert starts == 2 and all(0 <= k <= n for _, _, n, k in cells), (check, task, policy)
+    rows = (d / "w1" / "reach_distance.csv").read_text().splitlines()
+    assert rows[0].startswith("check,task,policy,bin_lo_m") and len(rows) > 1
+    assert (d / "w1" / "reach_distance.csv").read_bytes() == (d / "w2" / "reach_distance.csv").read_bytes()

@@ -16,6 +16,7 @@ from evobot_sim.results import mean_ci95, versions, write_csv, write_plot
 from evobot_sim.results import write_summary as _write_summary
 from evobot_sim.studies.controlled_starts import starts_table
 from evobot_sim.studies.evaluation import EVAL_MEASURES, eval_measure
+from evobot_sim.studies.reach_distance import reach_by_distance
 from evobot_sim.studies.power import power_table, visibility
 from evobot_sim.studies.robot_config import SFQL
 from evobot_sim.studies.transfer_verdicts import transfer_verdicts
@@ -153,6 +154,7 @@ def write_report(cfg, out: Path, layout, names, explored, kb, jobs, results) -> 
         extra["evaluation"] = _eval_table(cfg, out, strategies, by)
     if cfg.protocol == "starts":
         extra["controlled_starts"] = starts_table(cfg, out, strategies, by)
+    extra["reach_distance"] = reach_by_distance(out, layout)  # the checks' reach share against the start's path length
     if any(s in SFQL for s in strategies):  # jump-start and the psi fit's time
         from evobot_sim.studies.robot_sfql import sfql_report
 
