@@ -103,7 +103,10 @@ def test_the_protocol_is_an_option_of_study_demo_and_ablation_and_paper_by_defau
     from evobot_sim.commands.demo import _configs
 
     assert RobotStudyConfig().protocol == "paper"
-    assert all(c.protocol == "paper" for c in _configs(build_parser().parse_args(["demo"])).values())
+    demo = _configs(build_parser().parse_args(["demo"]))  # the working configuration: the protocol that sees
+    assert (demo["paper"].protocol, demo["working"].protocol) == ("paper", "starts")
+    assert _configs(build_parser().parse_args(["study"]))[""].protocol == "paper"
+    assert build_parser().parse_args(["ablation"]).protocol is None  # AblationConfig's default: "paper"
     demo = _configs(build_parser().parse_args(["demo", "--protocol", "eval"]))
     assert all(c.protocol == "eval" for c in demo.values())
     study = _configs(build_parser().parse_args(["study", "--protocol", "eval", "--eval-points", "2", "--eval-starts",

@@ -96,8 +96,10 @@ STARTS_OPTIONS = ("start_min_m", "start_max_m", "episode_s")  # --protocol start
 
 def add_protocol_argument(p) -> None:
     """``--protocol``: the target protocol (RobotStudyConfig.protocol)."""
-    p.add_argument("--protocol", choices=PROTOCOLS, default="paper",
-                   help="target protocol: 'paper' (default: return and goals of each learning run, Section 4.2), "
+    p.add_argument("--protocol", choices=PROTOCOLS, default=None,
+                   help="target protocol: 'paper' (the default of study and ablation, and of the demo's paper "
+                        "configuration: return and goals of each learning run, Section 4.2; the demo's working "
+                        "configuration runs 'starts' unless this is given), "
                         "'eval' (the same runs plus greedy evaluation episodes of the learner's weights at fixed "
                         "points of each run from fixed starts: goals reached and time to the goal) or 'starts' "
                         "(the same arms and budget, every episode from a start at a controlled path distance from "
@@ -154,10 +156,12 @@ def register(sub) -> None:
 # the TD-selected advice (6 more arms) would triple the demo's cost: they are in `study --strategies`.
 DEMO_STRATEGIES = ("epsilon_greedy", "som_advice", "greedy", "unrelated_kb")
 #: the working configuration also runs the positive control (advice from a source fitted for the target's own
-#: goal on the same log): the line "can this protocol see goal knowledge?" comes before what SOM advice transfers
+#: goal on the same log) under the protocol in which it can be seen (controlled starts, within the sources'
+#: reach): the line "can this protocol see goal knowledge?" comes before what SOM advice transfers
 DEMO_CONFIGS = {"paper": dict(source_learner="online", representation="bins"),
                 "working": dict(source_learner="fqi", representation="tiles_gate",
-                                strategies=DEMO_STRATEGIES + ("own_goal_source",), own_goal_starts=10)}
+                                strategies=DEMO_STRATEGIES + ("own_goal_source",), own_goal_starts=10,
+                                protocol="starts")}
 
 
 def _configs(args) -> dict:
@@ -165,7 +169,7 @@ def _configs(args) -> dict:
     from evobot_sim.studies.robot_study import RobotStudyConfig
 
     base = replace(RobotStudyConfig(), seed=args.seed, epsilon=args.epsilon, arena=args.arena,
-                   localization=args.localization, protocol=args.protocol, **kb_rule_fields(args))
+                   localization=args.localization, protocol=args.protocol or "paper", **kb_rule_fields(args))
     if not args.full:
         base = replace(base, strategies=DEMO_STRATEGIES, **DEMO)
     for name in ("explore_s", "runs", "run_s", "physics", "strategies", "eval_points", "eval_starts", "eval_horizon_s",
@@ -174,8 +178,8 @@ def _configs(args) -> dict:
         if v is not None:
             base = replace(base, **{name: tuple(v) if name == "strategies" else v})
     chosen = {k: getattr(args, k) for k in ("representation", "source_learner") if getattr(args, k) is not None}
-    given = getattr(args, "strategies", None) is not None  # --strategies: the same arms in both configurations
-    configs = ({name: replace(base, **{k: v for k, v in kw.items() if not (given and k == "strategies")})
+    given = {k for k in ("strategies", "protocol") if getattr(args, k, None) is not None}  # the same in both
+    configs = ({name: replace(base, **{k: v for k, v in kw.items() if k not in given})
                 for name, kw in DEMO_CONFIGS.items()} if args.scale == "demo" and not chosen
                else {"": replace(base, **chosen)})
     if getattr(args, "source_gamma", None) is not None:
