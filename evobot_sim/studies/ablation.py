@@ -37,7 +37,6 @@ from pathlib import Path
 import numpy as np
 
 from agents.qlearning.fqi import FQIConfig
-from agents.features import FeatureSpec
 from agents.som.gsom import GSOMConfig
 from agents.som.knowledge_base import KnowledgeBase
 from agents.qlearning.qlambda import QLambdaConfig
