@@ -1,4 +1,5 @@
-"""The opt-in compiled "coef" step (agents/som/coef_kernel.py) gives the numpy code's maps bit for bit."""
+"""The compiled "coef" step (agents/som/coef_kernel.py, the default) gives the numpy code's maps bit for bit;
+EVOBOT_SOM_KERNEL=0 switches it off."""
 
 from __future__ import annotations
 
@@ -32,6 +33,9 @@ CASES = {
     # blocks of the next draws as the basis (M > D/2), growth on (engine restarts on the grown map)
     "blocks+growth": dict(side=2, M=50, D=40, cfg=dict(sigma0=3.0, kappa0=0.3, growth_threshold=0.5, n_iter=400,
                                                          max_nodes=36)),
+    # all inputs the basis with growth (the knowledge base's shape: few inputs, small map that grows)
+    "basis+growth": dict(side=2, M=9, D=60, cfg=dict(sigma0=3.0, kappa0=0.3, growth_threshold=0.05, n_iter=300,
+                                                       max_nodes=25)),
     # every node the same: a tie on the first step, drawn by the map's generator
     "ties": dict(side=4, M=12, D=64, same_nodes=True, cfg=dict(sigma0=2.0, kappa0=0.2, growth_threshold=math.inf,
                                                                 n_iter=200)),
@@ -56,8 +60,23 @@ def test_compiled_coef_step_equals_numpy_bit_for_bit(case, monkeypatch):
     assert a._e.tobytes() == b._e.tobytes() and a._n2.tobytes() == b._n2.tobytes()
     assert a.rng.bit_generator.state == b.rng.bit_generator.state  # the same draws, ties included
     assert not np.array_equal(a.nodes[:4], W0[:4])  # it trained
-    if case == "blocks+growth":
+    if "growth" in case:
         assert a.nodes.shape[0] > 4  # it grew
+
+
+@pytest.mark.parametrize("value, compiled", [(None, True), ("1", True), ("", True), ("0", False), (" 0 ", False)])
+def test_the_compiled_step_is_the_default_and_0_switches_it_off(value, compiled, monkeypatch):
+    if value is None:
+        monkeypatch.delenv(coef_kernel.ENV_VAR, raising=False)
+    else:
+        monkeypatch.setenv(coef_kernel.ENV_VAR, value)
+    assert coef_kernel.enabled() is compiled
+    calls = []
+    orig = coef_kernel.present
+    monkeypatch.setattr(coef_kernel, "present", lambda *a: (calls.append(1), orig(*a)))
+    rng = np.random.default_rng(1)
+    GSOM(rng.random((4, 80)), GSOMConfig(initial_nodes=4, n_iter=5), rng=2).train(rng.random((6, 80)), engine="coef")
+    assert bool(calls) is compiled
 
 
 def test_ties_are_drawn():
@@ -70,14 +89,13 @@ def test_ties_are_drawn():
     assert win == int(np.argmax(cos)) == 2 and ties == 0  # NaN: numpy's argmax picks it, no tie
 
 
-def test_bench_som_times_the_compiled_step_on_the_same_map(capsys, monkeypatch):
-
+def test_bench_som_times_both_steps_on_the_same_map(capsys, monkeypatch):
     pytest.importorskip("minisom")
     monkeypatch.delenv(coef_kernel.ENV_VAR, raising=False)
     code = main(["bench", "som", "--grids", "3", "--dim", "16", "--samples", "6", "--iterations", "40",
-                 "--repeat", "1", "--engines", "coef", "coef_kernel", "--json"])
+                 "--repeat", "1", "--engines", "coef", "coef_numpy", "--json"])
     assert code == 0
     res = json.loads(capsys.readouterr().out)["results"][0]
-    assert set(res["ratio"]) == {"coef", "coef_kernel"} and all(r > 0 for r in res["ratio"].values())
-    assert res["ours_qe"]["coef"] == res["ours_qe"]["coef_kernel"]  # the same map
+    assert set(res["ratio"]) == {"coef", "coef_numpy"} and all(r > 0 for r in res["ratio"].values())
+    assert res["ours_qe"]["coef"] == res["ours_qe"]["coef_numpy"]  # the same map
     assert coef_kernel.ENV_VAR not in os.environ  # the switch is put back

@@ -1,4 +1,4 @@
-"""The "coef" engine's step (:mod:`agents.som.engine_coef`) as two compiled (numba) calls, opt-in.
+"""The "coef" engine's step (:mod:`agents.som.engine_coef`) as two compiled (numba) calls, the default.
 
 One inner step of Algorithm 1 of Karimpanal & Bouffanais (lines 3, 6-12: the cosine
 winner of Eq. 1, the error of Eq. 2, the Gaussian-neighbourhood update of line 9) in
@@ -15,9 +15,11 @@ summation order is numpy's, and a compiled sum in another order would change the
   ``|w'|² = (1-a)²|w|² + 2a(1-a)·w·x + a²|x|²`` and ``β ← (1-a)·β``, ``C ← (1-a)·C``,
   ``C[:, m] += a``.
 
-Opt-in: ``GSOM.train`` uses it for the "coef" engine when the environment variable
-``EVOBOT_SOM_KERNEL=1`` is set (:func:`enabled`); ``tests/test_coef_kernel.py`` checks the
-maps, errors and draws against the numpy code bit for bit.
+Default: ``GSOM.train`` uses it for the "coef" engine unless the environment variable
+``EVOBOT_SOM_KERNEL=0`` is set (:func:`enabled`), which runs the numpy code of
+:class:`~agents.som.engine_coef.CoefEngine` instead, the reference a reader follows;
+``tests/test_coef_kernel.py`` checks the maps, errors and draws of the two against each other
+bit for bit, and the goldens (``tests/golden/``) give the same cells with either.
 """
 
 from __future__ import annotations
@@ -34,8 +36,8 @@ ENV_VAR = "EVOBOT_SOM_KERNEL"
 
 
 def enabled() -> bool:
-    """Whether the compiled step is switched on (``EVOBOT_SOM_KERNEL=1``)."""
-    return os.environ.get(ENV_VAR, "") == "1"
+    """Whether the compiled step runs: yes unless ``EVOBOT_SOM_KERNEL=0`` (any other value, or none: yes)."""
+    return os.environ.get(ENV_VAR, "").strip() != "0"
 
 
 @njit(cache=True)

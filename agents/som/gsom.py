@@ -46,8 +46,9 @@ Speed (both engines give the same map up to rounding; near-ties may resolve diff
 ``"direct"`` updates w in place (w_j -= κh_j(w_j - x) via a preallocated buffer, an exact
 no-op where h = 0), norms updated in O(N) from the winner-search dot products (exact
 refresh every 128 steps).  ``"coef"`` (:mod:`agents.som.engine_coef`): the nodes as
-w_j = β_j·w0_j + Σ_m C_jm·x_m over a basis of inputs, O(N·M) per step.
-Per-step products use ``np.einsum`` (a fixed summation order, so the map does not depend on the
+w_j = β_j·w0_j + Σ_m C_jm·x_m over a basis of inputs, O(N·M) per step; its step runs
+compiled (:mod:`agents.som.coef_kernel`, the same numbers as the numpy code, which
+``EVOBOT_SOM_KERNEL=0`` selects).  Per-step products use ``np.einsum`` (a fixed summation order, so the map does not depend on the
 machine's BLAS kernel; threaded BLAS is also slower on products this small).  On 64 nodes × 4015
 dimensions, 65 inputs, 1000 passes "coef" is about 20× faster than "direct" (``evobot-sim bench som``).  ``"span"`` (:mod:`agents.som.engine_span`, opt-in through
 ``GSOMConfig.engine``): coefficients over [initial nodes; inputs] with the node·input
@@ -358,7 +359,7 @@ class _CoefSteps(_DirectSteps):
     def __init__(self, som: GSOM, X: np.ndarray, xn2: np.ndarray):
         super().__init__(som, X, xn2)
         M, D = X.shape
-        self.col, self.kernel = np.full(M, -1, dtype=np.int64), coef_kernel.enabled()  # basis column per input; opt-in
+        self.col, self.kernel = np.full(M, -1, dtype=np.int64), coef_kernel.enabled()  # basis column per input; compiled step unless switched off
         if M <= D // 2:
             self.start_basis(np.arange(M))  # basis = all inputs; else blocks of upcoming draws
 

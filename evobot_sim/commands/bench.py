@@ -9,9 +9,9 @@ rate decay is given as a callable, its σ decay is set on the instance because M
 only accepts names there).  Ours is :class:`agents.som.gsom.GSOM` with ``schedule="sample"``
 and growth disabled (G_T = inf), so only the SOM update is timed.  Both engines are
 timed: "direct" (in-place weight updates, neighbourhood cut-off) and "coef" (the
-coefficient-space update, which ``GSOM.train`` uses when D ≥ 64 or M ≤ D/2); ``--engines
-coef_kernel`` times "coef" with its opt-in compiled step (:mod:`agents.som.coef_kernel`, the
-same map bit for bit).  Inputs are drawn
+coefficient-space update, which ``GSOM.train`` uses when D ≥ 64 or M ≤ D/2, with its compiled
+step, :mod:`agents.som.coef_kernel`); ``--engines coef_numpy`` times "coef" with its numpy step
+(what ``EVOBOT_SOM_KERNEL=0`` selects; the same map bit for bit).  Inputs are drawn
 in random order by each library's own generator.  MiniSom is a test/bench extra and
 is imported only here.  The time ratio is ours/MiniSom; the target is ≤ 0.3.
 
@@ -56,8 +56,9 @@ def register(subparsers) -> None:
     s.add_argument("--iterations", type=int, default=1000, help="single-sample iterations T (default 1000)")
     s.add_argument("--sigma0", type=float, default=50.0)
     s.add_argument("--kappa0", type=float, default=0.1)
-    s.add_argument("--engines", nargs="+", choices=("direct", "coef", "coef_kernel"), default=["direct", "coef"],
-                   help="coef_kernel: the coef engine with its opt-in compiled step (EVOBOT_SOM_KERNEL=1), same map")
+    s.add_argument("--engines", nargs="+", choices=("direct", "coef", "coef_numpy"), default=["direct", "coef"],
+                   help="coef: the coef engine with its compiled step (the default); coef_numpy: with its numpy "
+                        "step (EVOBOT_SOM_KERNEL=0), the same map")
     s.add_argument("--repeat", type=int, default=3, help="best of this many interleaved runs (default 3)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--json", action="store_true", help="print a JSON summary")
@@ -71,13 +72,13 @@ def _qe(W: np.ndarray, X: np.ndarray) -> float:
 
 
 def _ours(W0, X, cfg, seed, engine) -> tuple[float, np.ndarray]:
-    compiled = engine == "coef_kernel"  # the coef engine with its opt-in compiled step
+    numpy_step = engine == "coef_numpy"  # the coef engine with its numpy step instead of the compiled one
     old = os.environ.get(coef_kernel.ENV_VAR)
-    os.environ[coef_kernel.ENV_VAR] = "1" if compiled else "0"
+    os.environ[coef_kernel.ENV_VAR] = "0" if numpy_step else "1"
     try:
         g = GSOM(W0, cfg, rng=seed)
         t = time.perf_counter()
-        g.train(X, engine="coef" if compiled else engine)
+        g.train(X, engine="coef" if numpy_step else engine)
         return time.perf_counter() - t, g.nodes
     finally:
         if old is None:
