@@ -81,12 +81,31 @@ def test_the_compiled_step_is_the_default_and_0_switches_it_off(value, compiled,
 
 def test_ties_are_drawn():
     # the compiled winner reports the tie count: the numpy code draws among ties, so must the caller
-    cos = np.empty(4)
-    win, ties = coef_kernel.winner(np.ones(4), np.zeros(4), np.zeros(4), np.ones(4), np.empty(4), cos, 1e-300)
+    cos, dots, C = np.empty(4), np.empty(4), np.ones((4, 1))
+    win, ties = coef_kernel.winner(C, np.ones(1), dots, np.zeros(4), np.zeros(4), np.ones(4), np.empty(4), cos, 1e-300)
     assert (win, ties) == (0, 4)
-    dots = np.array([0.5, 2.0, np.nan, 2.0])
-    win, ties = coef_kernel.winner(dots, np.zeros(4), np.zeros(4), np.ones(4), np.empty(4), cos, 1e-300)
+    C = np.array([[0.5], [2.0], [np.nan], [2.0]])
+    win, ties = coef_kernel.winner(C, np.ones(1), dots, np.zeros(4), np.zeros(4), np.ones(4), np.empty(4), cos, 1e-300)
     assert win == int(np.argmax(cos)) == 2 and ties == 0  # NaN: numpy's argmax picks it, no tie
+
+
+@pytest.mark.parametrize("M", [1, 2, 3, 7, 8, 9, 12, 15, 16, 17, 25, 100, 803, 4096 + 3])
+def test_the_compiled_product_is_einsums_reduction(M):
+    # w_j·x_m = Σ_k C_jk·K_km in the numpy code's order: bit for bit against np.einsum("ij,j->i")
+    g = np.random.default_rng(M)
+    N = 9
+    C = g.standard_normal((N, M)) * g.choice([1.0, 1e3, 1e-3, 1e8], (N, M))
+    K = g.standard_normal((3, M)) * 100
+    ref = np.einsum("ij,j->i", C, K[1])
+    got = np.array([coef_kernel.row_dot(C, j, K[1]) for j in range(N)])
+    assert got.tobytes() == ref.tobytes()
+    for n in (N, 4, 3, 1):  # four rows at a time, and the rows left over
+        out = np.full(n, np.nan)
+        coef_kernel.products(C[:n], K[1], out)
+        assert out.tobytes() == np.einsum("ij,j->i", C[:n], K[1]).tobytes()
+    if M >= 12:  # a plain left-to-right sum differs from numpy's on such data: the test has teeth
+        plain = np.array([sum(float(a) * float(b) for a, b in zip(C[j], K[1])) for j in range(N)])
+        assert not np.array_equal(plain, ref)
 
 
 def test_bench_som_times_both_steps_on_the_same_map(capsys, monkeypatch):

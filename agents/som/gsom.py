@@ -160,7 +160,12 @@ class GSOM:
 
     # ------------------------------------------------------------------ one step
     def _tables(self, sigma: float, kappa: float):
-        """Window radius R and, over grid offsets (2s-1)², a = κ·h, 1-a, (1-a)², 2a(1-a), a².
+        """Window radius R and, over grid offsets (2s-1)², a = κ·h, 1-a, (1-a)², 2a(1-a), a²."""
+        R, A, B = self._window(sigma, kappa)
+        return R, (A, B, B * B, 2.0 * A * B, A * A)
+
+    def _window(self, sigma: float, kappa: float):
+        """Window radius R and, over grid offsets (2s-1)², a = κ·h and 1-a.
 
         h = exp(-d²/2σ²) = exp(-Δr²/2σ²)·exp(-Δc²/2σ²) (separable); h < h_cutoff ⇒ h = 0.
         Once σ² underflows h is 1 at the winner and 0 elsewhere (:func:`gaussian_profile`).
@@ -176,8 +181,7 @@ class GSOM:
             if r < R:  # not if r is inf or NaN (huge σ, subnormal cut-off): whole grid, h < cut is 0 anyway
                 R = int(r)
         A = H * kappa
-        B = 1.0 - A
-        return R, (A, B, B * B, 2.0 * A * B, A * A)
+        return R, A, 1.0 - A
 
     def _step(self, dots: np.ndarray, xn2: float, R: int, T: tuple):
         """Winner (Eq. 1), error (Eq. 2), norm update; returns (win, cos, grid window, table window)."""
@@ -374,12 +378,15 @@ class _CoefSteps(_DirectSteps):
 
     def run(self, picks: np.ndarray, start: int, count: int, sigma: float, kappa: float) -> None:
         som, col = self.som, self.col
-        R, T = som._tables(sigma, kappa)
+        if self.kernel:
+            R, A, B = som._window(sigma, kappa)  # a = κh and 1-a; the kernel forms the other factors
+        else:
+            R, T = som._tables(sigma, kappa)
         for pos, m in enumerate(picks[start: start + count].tolist(), start):
             if col[m] < 0:
                 self.start_basis(picks[pos: pos + _BLOCK])
             if self.kernel:
-                coef_kernel.present(som, som._coef, int(col[m]), R, T)
+                coef_kernel.present(som, som._coef, int(col[m]), R, A, B)
             else:
                 som._coef.present(int(col[m]), R, T, som._step, som._dots)
             self.tick()
