@@ -12,6 +12,9 @@ bench's default of 10 trials (the reference runs 20).  The learners are linear i
 :class:`evobot_sim.fourroom.features.StateFeatures` (a deviation from the reference's table;
 docs/deviations.md).
 
+The steps run compiled (:mod:`evobot_sim.fourroom.fast_learn`: the numbers of
+:func:`agents.episodes.learn`, ``engine="python"``, which the tabular features always use).
+
 A job is one arm on a block of trials learned as one batch (B = trials in the block); its
 generator is seeded by ``(seed, arm id, first trial)``, so results do not depend on how many
 workers run the jobs (:mod:`evobot_sim.runner`).
@@ -31,6 +34,7 @@ from agents.som import GSOMConfig, KnowledgeBase
 from agents.som.retentive import GrowthRule
 from arena.grid_layout import load_grid
 from evobot_sim.fourroom.arms import ARMS, KB_RULE, SF_ARMS, WinnerCounter, make_strategy
+from evobot_sim.fourroom.fast_learn import compilable, learn_compiled
 from evobot_sim.fourroom.features import StateFeatures, TabularStateFeatures, draw_tasks
 from evobot_sim.fourroom.task_env import FourRoomTaskEnv
 from evobot_sim.fourroom.world import FourRoomWorld
@@ -62,6 +66,9 @@ class FourRoomConfig:
     kb_iterations: int = 1000  # N_iter of the knowledge base's GSOM (Algorithm 1)
     features: str = "linear"  # "linear" (StateFeatures) or "tabular" (the reference's table, TabularStateFeatures)
     max_states: int = 60_000  # capacity of the tabular numbering
+    # how the steps are computed, not a setting of the experiment: "compiled" (evobot_sim.fourroom.fast_learn,
+    # the reference's numbers; the tabular features fall back to the reference) or "python" (agents.episodes.learn)
+    engine: str = "compiled"
     trials_per_job: int = 10
     seed: int = 0
     arms: tuple = ARMS
@@ -70,6 +77,8 @@ class FourRoomConfig:
         for name in ("trials", "tasks", "transitions", "episode_cap", "kb_iterations", "trials_per_job"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)}")
+        if self.engine not in ("compiled", "python"):
+            raise ValueError(f"engine must be 'compiled' or 'python', got {self.engine!r}")
         if self.features not in ("linear", "tabular"):
             raise ValueError(f"features must be 'linear' or 'tabular', got {self.features!r}")
         unknown = [a for a in self.arms if a not in ARMS]
@@ -139,8 +148,11 @@ def run_arm(cfg: dict, arm: str, trials: list[int]) -> dict:
         else:
             learner = make_learner(B, 1, world.n_actions, F, _q_config(cfg), rng)
         strategy = make_strategy(arm, cfg.epsilon, kbs, stored, cfg.threshold, cfg.gamma)
-        log = learn(env, learner, 0, strategy, n_episodes=cfg.transitions, rng=rng, max_steps=cfg.episode_cap,
-                    step_budget=cfg.transitions)
+        if cfg.engine == "compiled" and compilable(env, learner, strategy) is None:
+            log = learn_compiled(env, learner, 0, strategy, cfg.transitions, rng, cfg.episode_cap, cfg.transitions)
+        else:
+            log = learn(env, learner, 0, strategy, n_episodes=cfg.transitions, rng=rng, max_steps=cfg.episode_cap,
+                        step_budget=cfg.transitions)
         report_progress(1)
         reward[:, t] = log.returns.sum(axis=1)
         episodes[:, t] = (log.steps > 0).sum(axis=1)
