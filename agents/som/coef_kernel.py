@@ -18,6 +18,14 @@ summation order is numpy's, and a compiled sum in another order would change the
 Opt-in: ``GSOM.train`` uses it for the "coef" engine when the environment variable
 ``EVOBOT_SOM_KERNEL=1`` is set (:func:`enabled`); ``tests/test_coef_kernel.py`` checks the
 maps, errors and draws against the numpy code bit for bit.
+
+:func:`run_pass` (the engine ``"coef_compiled"``, chosen by ``GSOMConfig.engine``) runs a whole
+pass of draws in one compiled call when every input is in the basis (the knowledge base's
+case, M ≤ D/2), returning to Python only for the exact norm refresh: there the product
+w_j·x_m is summed as ``np.einsum("ij,j->i")`` sums it (:func:`_lane_dot`: two lanes, blocks
+of eight taken as positions 6, 4, 2, 0 and 7, 5, 3, 1, the tail in pairs, then lane 0 + lane
+1; ``tests/test_coef_kernel.py`` compares it with ``np.einsum`` and the maps with the numpy
+code's), and a tie is drawn by the map's generator as numpy draws it (``rng.integers(n)``).
 """
 
 from __future__ import annotations
@@ -28,7 +36,7 @@ import os
 import numpy as np
 from numba import njit
 
-__all__ = ["enabled", "winner", "update", "present"]
+__all__ = ["enabled", "winner", "update", "present", "run_pass"]
 
 ENV_VAR = "EVOBOT_SOM_KERNEL"
 
@@ -103,3 +111,70 @@ def present(som, eng, m: int, R: int, T: tuple) -> None:
         tied = np.flatnonzero(cos == mval)
         win = int(tied[som.rng.integers(tied.size)])
     update(win, mval, eng.K[m, m], R, som._side, m, som._e, som._n2, dots, eng.beta, eng.C, *T)
+
+
+@njit(cache=True)
+def _lane_dot(x, y):
+    """Σ_i x_i y_i in numpy einsum's order for a contiguous product (module docstring)."""
+    n = x.shape[0]
+    l0 = 0.0
+    l1 = 0.0
+    i = 0
+    while n - i >= 8:
+        for o in (6, 4, 2, 0):
+            l0 = x[i + o] * y[i + o] + l0
+            l1 = x[i + o + 1] * y[i + o + 1] + l1
+        i += 8
+    while i < n:
+        l0 = x[i] * y[i] + l0
+        if i + 1 < n:
+            l1 = x[i + 1] * y[i + 1] + l1
+        else:
+            l1 = 0.0 * 0.0 + l1
+        i += 2
+    return l0 + l1
+
+
+@njit(cache=True)
+def _run(C, K, beta, G0T, n2, nrm, cos, dots, e, col, picks, pos, side, R, A, B, B2, AB2, A2, since, every, rng,
+         tiny):  # pragma: no cover - compiled
+    """:func:`present` for ``picks[pos:]`` until the pass ends or a norm refresh is due; returns (pos, since)."""
+    N = C.shape[0]
+    while pos < picks.shape[0]:
+        m = col[picks[pos]]
+        for j in range(N):  # w_j·x_m = Σ_k C_jk·K_km (einsum's order)
+            dots[j] = _lane_dot(C[j], K[m])
+        win, ties = winner(dots, beta, G0T[m], n2, nrm, cos, tiny)
+        mval = cos[win]
+        if ties > 1:  # ties at random: tied[rng.integers(tied.size)], the numpy code's draw
+            k = rng.integers(0, ties)
+            for j in range(N):
+                if cos[j] == mval:
+                    if k == 0:
+                        win = j
+                        break
+                    k -= 1
+        update(win, mval, K[m, m], R, side, m, e, n2, dots, beta, C, A, B, B2, AB2, A2)
+        pos += 1
+        since += 1
+        if since >= every:
+            break
+    return pos, since
+
+
+def run_pass(steps, picks, R: int, T: tuple, every: int) -> None:
+    """One pass of the "coef" engine's steps (``steps``: the GSOM's coefficient-space steps) over ``picks``, compiled.
+
+    The same numbers as :meth:`CoefEngine.present` with :meth:`GSOM._step` and the exact norm
+    refresh every ``every`` updates (``steps.since`` counts them across passes).
+    """
+    som = steps.som
+    eng = som._coef
+    picks = np.ascontiguousarray(picks, dtype=np.int64)
+    pos = 0
+    while pos < picks.shape[0]:
+        pos, steps.since = _run(eng.C, eng.K, eng.beta, eng.G0T, som._n2, som._nrm, som._cos, som._dots, som._e,
+                                steps.col, picks, pos, som._side, R, *T, steps.since, every, som.rng, 1e-300)
+        if steps.since >= every:
+            som._refresh_norms()
+            steps.since = 0

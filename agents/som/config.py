@@ -17,7 +17,7 @@ import numpy as np
 
 __all__ = ["GSOMConfig", "TrainLog", "ENGINES"]
 
-ENGINES = ("auto", "direct", "coef", "span")
+ENGINES = ("auto", "direct", "coef", "span", "coef_compiled")
 
 
 @dataclass(frozen=True)
@@ -40,7 +40,7 @@ class GSOMConfig:
         No growth beyond this many nodes (memory limit).
     h_cutoff : float
         Neighbourhood values h below this are treated as 0.
-    engine : {"auto", "direct", "coef", "span"}
+    engine : {"auto", "direct", "coef", "span", "coef_compiled"}
         How :meth:`agents.som.gsom.GSOM.train` computes (not a hyperparameter: the engines give
         the same map up to rounding; :mod:`agents.som.gsom` docstring).
     """

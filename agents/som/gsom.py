@@ -42,19 +42,18 @@ divmod(k, side); row 0 is north, column 0 is west.  The authors' MATLAB index is
 column-major (k ↔ (k mod side, k div side)), i.e. the transposed picture; growth adds
 a row and a column symmetrically, so both layouts give the same map up to transposition.
 
-Speed (both engines give the same map up to rounding; near-ties may resolve differently):
-``"direct"`` updates w in place (w_j -= κh_j(w_j - x) via a preallocated buffer, an exact
-no-op where h = 0), norms updated in O(N) from the winner-search dot products (exact
-refresh every 128 steps).  ``"coef"`` (:mod:`agents.som.engine_coef`): the nodes as
-w_j = β_j·w0_j + Σ_m C_jm·x_m over a basis of inputs, O(N·M) per step.
-Per-step products use ``np.einsum`` (a fixed summation order, so the map does not depend on the
-machine's BLAS kernel; threaded BLAS is also slower on products this small).  On 64 nodes × 4015
-dimensions, 65 inputs, 1000 passes "coef" is about 20× faster than "direct" (``evobot-sim bench som``).  ``"span"`` (:mod:`agents.som.engine_span`, opt-in through
-``GSOMConfig.engine``): coefficients over [initial nodes; inputs] with the node·input
-products kept up to date, one small matrix product per step; for small maps with few
-inputs (the knowledge base's 4-16 nodes: ≈ 0.45-0.5× the "coef" time, ``evobot-sim bench
-kb``); its cost grows as N²·(N+2M) per step, so "auto" never picks it.  Figure 6 uses it;
-the other studies keep "auto", so their numbers stay those already reported.
+Speed (both engines give the same map up to rounding; near-ties may resolve differently): ``"direct"`` updates w
+in place (w_j -= κh_j(w_j - x) via a preallocated buffer, an exact no-op where h = 0), norms updated in O(N) from
+the winner-search dot products (exact refresh every 128 steps).  ``"coef"`` (:mod:`agents.som.engine_coef`): the
+nodes as w_j = β_j·w0_j + Σ_m C_jm·x_m over a basis of inputs, O(N·M) per step.  Per-step products use
+``np.einsum`` (a fixed summation order, so the map does not depend on the machine's BLAS kernel; threaded BLAS is
+also slower on products this small).  On 64 nodes × 4015 dimensions, 65 inputs, 1000 passes "coef" is about 20×
+faster than "direct" (``evobot-sim bench som``).  ``"coef_compiled"``: "coef" with whole passes compiled
+(:func:`agents.som.coef_kernel.run_pass`), bit for bit.  ``"span"`` (:mod:`agents.som.engine_span`, opt-in through
+``GSOMConfig.engine``): coefficients over [initial nodes; inputs] with the node·input products kept up to date,
+one small matrix product per step; for small maps with few inputs (the knowledge base's 4-16 nodes: ≈ 0.45-0.5×
+the "coef" time, ``evobot-sim bench kb``); its cost grows as N²·(N+2M) per step, so "auto" never picks it.
+Figure 6 uses it; the other studies keep "auto", so their numbers stay those already reported.
 """
 
 from __future__ import annotations
@@ -353,12 +352,12 @@ class _DirectSteps:
 
 
 class _CoefSteps(_DirectSteps):
-    """Lines 3, 6-12 in coefficient space over a basis of inputs (:mod:`agents.som.engine_coef`)."""
+    """Lines 3, 6-12 in coefficient space over a basis of inputs (:mod:`agents.som.engine_coef`); compiled: "coef_compiled"."""
 
-    def __init__(self, som: GSOM, X: np.ndarray, xn2: np.ndarray):
+    def __init__(self, som: GSOM, X: np.ndarray, xn2: np.ndarray, compiled: bool = False):
         super().__init__(som, X, xn2)
         M, D = X.shape
-        self.col, self.kernel = np.full(M, -1, dtype=np.int64), coef_kernel.enabled()  # basis column per input; opt-in
+        self.col, self.kernel, self.compiled = np.full(M, -1, dtype=np.int64), coef_kernel.enabled(), compiled
         if M <= D // 2:
             self.start_basis(np.arange(M))  # basis = all inputs; else blocks of upcoming draws
 
@@ -374,6 +373,8 @@ class _CoefSteps(_DirectSteps):
     def run(self, picks: np.ndarray, start: int, count: int, sigma: float, kappa: float) -> None:
         som, col = self.som, self.col
         R, T = som._tables(sigma, kappa)
+        if self.compiled and (col >= 0).all():
+            return coef_kernel.run_pass(self, picks[start: start + count], R, T, max(_REFRESH, som._coef.X.shape[0]))
         for pos, m in enumerate(picks[start: start + count].tolist(), start):
             if col[m] < 0:
                 self.start_basis(picks[pos: pos + _BLOCK])
@@ -396,4 +397,4 @@ class _SpanSteps:
         som._span.run(picks[start: start + count].tolist(), sigma, kappa, som._e, som.rng)
 
 
-_ENGINE_STEPS = {"direct": _DirectSteps, "coef": _CoefSteps, "span": _SpanSteps}
+_ENGINE_STEPS = {"direct": _DirectSteps, "coef": _CoefSteps, "span": _SpanSteps, "coef_compiled": lambda *a: _CoefSteps(*a, compiled=True)}

@@ -171,12 +171,13 @@ def _q_stepper(learner, env, strategy, world_args, stats, max_steps, budget, tot
     mode, inner = _mode(strategy)
     eps, beta, thr, gate_random = float(getattr(inner, "epsilon", 0.0)), 0.0, 0.0, False
     nodes, nodes_t, norms, n_nodes = np.zeros((1, 1, 1, 1)), np.zeros((1, 1, 1)), np.zeros((1, 1)), np.zeros(1, np.int64)
-    counts = np.zeros((1, 1), np.int64)
+    counts, memo = np.zeros((1, 1), np.int64), np.zeros((1, 1), np.int8)
     lib, nu = np.zeros((1, 1, 1, 1)), 1.0
     parts = strategy.parts if mode == REUSE_MODE else []
     if mode in (SOM_ADVICE, EPSILON_BETA, GATED):
         nodes, nodes_t, norms, n_nodes = _advice_arrays(inner, B, A, F)
         counts = strategy.counts
+        memo = np.full((B, env.world.n_cells << env.world.n_objects), -1, np.int8)
         if counts.shape[1] < nodes.shape[1]:
             raise ValueError("the winner counter has fewer columns than the knowledge bases have nodes")
         beta = float(getattr(inner, "beta", 0.0))
@@ -194,7 +195,7 @@ def _q_stepper(learner, env, strategy, world_args, stats, max_steps, budget, tot
             choice[:] = [int(p.choice[0]) for p in parts]
             psi_h[:] = [float(p.psi_h[0]) for p in parts]
         status = run_q_steps(W, *world_args, mode, eps, beta, thr, gate_random, nodes, nodes_t, norms, n_nodes, counts,
-                             lib, choice, psi_h, nu, cfg.alpha, cfg.gamma, cfg.step_cap, cfg.max_abs_value, *stats,
+                             memo, lib, choice, psi_h, nu, cfg.alpha, cfg.gamma, cfg.step_cap, cfg.max_abs_value, *stats,
                              max_steps, budget, total, rng, goal, ended)
         for b, p in enumerate(parts):
             p.psi_h = np.array([psi_h[b]])

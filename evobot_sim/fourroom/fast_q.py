@@ -76,20 +76,25 @@ def _row_ties(q, b):
 
 
 @njit(cache=True)
-def _some_node_ties(nodes, b, n_nodes, order, n, v, qm):
-    """Whether any node of agent ``b``'s knowledge base has tied greedy actions at this state."""
+def _some_node_ties(nodes, b, n_nodes, order, n, v, qm, memo, state):
+    """Whether any node of agent ``b``'s knowledge base has tied greedy actions at ``state`` (remembered in ``memo``)."""
+    if memo[b, state] >= 0:
+        return memo[b, state] == 1
     A = nodes.shape[2]
+    tie = False
     for m in range(n_nodes):
         for a in range(A):
             qm[0, a] = lane_dot(nodes[b, m], a, order, n, v)
         if _row_ties(qm, 0):
-            return True
-    return False
+            tie = True
+            break
+    memo[b, state] = 1 if tie else 0
+    return tie
 
 
 @njit(cache=True)
 def _advise(W, need, order, n_s, v_s, nodes, nodes_t, norms, n_nodes, qa, win, cosv, rng, a_adv, rows, d0, d1,
-            cbuf, qm):
+            cbuf, qm, memo, states):
     """The advice of :class:`agents.exploration.strategies._Advised` for the agents in ``need``.
 
     The winner s* = argmax_i c(w_i, w_T) (Algorithm 2, line 3) and the winner's greedy action;
@@ -100,7 +105,7 @@ def _advise(W, need, order, n_s, v_s, nodes, nodes_t, norms, n_nodes, qa, win, c
     any_tie = False
     k = 0
     for b in range(B):
-        search = need[b] or _some_node_ties(nodes, b, n_nodes[b], order[b], n_s[b], v_s[b], qm)
+        search = need[b] or _some_node_ties(nodes, b, n_nodes[b], order[b], n_s[b], v_s[b], qm, memo, states[b])
         if not search:
             continue
         w, xn = cosines(W[b].reshape(D), nodes_t[b], norms[b], n_nodes[b], d0, d1, cbuf)
@@ -130,10 +135,13 @@ def _advise(W, need, order, n_s, v_s, nodes, nodes_t, norms, n_nodes, qa, win, c
 
 @njit(cache=True)
 def run_q_steps(W, cell, coll, move, obj_at, obj_cls, goal, n_cells, n_obj, wt, mode, eps, beta, thr, gate_random,
-                nodes, nodes_t, norms, n_nodes, counts, lib, choice, psi_h, nu, alpha, gamma, step_cap, max_abs,
+                nodes, nodes_t, norms, n_nodes, counts, memo, lib, choice, psi_h, nu, alpha, gamma, step_cap, max_abs,
                 ret, disc, disc_k, n_steps, n_adv, n_diff, n_rand, n_reuse, cos_sum, max_steps, budget, total, rng,
                 goal_out, ended):
     """Steps of all B agents until one ends its episode or ``total`` reaches ``budget``.
+
+    ``memo`` (B, 2^n_obj · n_cells) int8: whether some node of the agent's knowledge base ties at
+    a state (−1 not yet known); the nodes do not change within a task.
 
     Returns 0, −1 (|Q| beyond ``max_abs``: the reference's divergence) or −2 (a tiny target norm,
     which the reference rescales).  Updates W, the world state, PPR's ψ_h, the winner counts
@@ -165,6 +173,7 @@ def run_q_steps(W, cell, coll, move, obj_at, obj_cls, goal, n_cells, n_obj, wt, 
     rew = np.zeros(B)
     reach = np.zeros(B, np.bool_)
     x = np.zeros(d)
+    states = np.zeros(B, np.int64)  # (collected, cell) as one index: the key of ``memo``
     Nmax = max(1, nodes_t.shape[2])
     d0, d1, cbuf = np.zeros(Nmax), np.zeros(Nmax), np.zeros(Nmax)
     advice = mode == SOM_ADVICE or mode == EPSILON_BETA or mode == GATED
@@ -175,6 +184,7 @@ def run_q_steps(W, cell, coll, move, obj_at, obj_cls, goal, n_cells, n_obj, wt, 
             q_row(W, b, act_s[b], n_s[b], v_s[b], q[b])
             if advice or mode == REUSE_MODE:
                 lane_order(act_s[b], n_s[b], F, order[b])
+                states[b] = coll[b] * n_cells + cell[b]
         if mode == REUSE_MODE:  # PerAgent(PolicyReuse): agent by agent, each with its own draws
             for b in range(B):
                 ag = _greedy_row(q, b, rng)
@@ -206,7 +216,7 @@ def run_q_steps(W, cell, coll, move, obj_at, obj_cls, goal, n_cells, n_obj, wt, 
                     anyneed = anyneed or need[b]
                 if anyneed:
                     if _advise(W, need, order, n_s, v_s, nodes, nodes_t, norms, n_nodes, qa, win, cosv, rng, a_adv,
-                               rows, d0, d1, cbuf, qm) < 0:
+                               rows, d0, d1, cbuf, qm, memo, states) < 0:
                         return -2
                     for b in range(B):
                         if need[b] and (mode != GATED or cosv[b] >= thr):

@@ -131,7 +131,8 @@ def run_arm(cfg: dict, arm: str, trials: list[int]) -> dict:
     kbs = None
     if arm in KB_RULE:
         rule = GrowthRule(KB_RULE[arm], cfg.rho)
-        kbs = [KnowledgeBase(world.n_actions, F, config=GSOMConfig(n_iter=cfg.kb_iterations),
+        gsom = GSOMConfig(n_iter=cfg.kb_iterations, engine="coef_compiled" if cfg.engine == "compiled" else "auto")
+        kbs = [KnowledgeBase(world.n_actions, F, config=gsom,
                              seed=int(np.random.default_rng([cfg.seed, 3, int(i)]).integers(2**62)), rule=rule)
                for i in trials]
     stored: list[list[np.ndarray]] = [[] for _ in range(B)]
