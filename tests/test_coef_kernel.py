@@ -60,6 +60,49 @@ def test_compiled_coef_step_equals_numpy_bit_for_bit(case, monkeypatch):
         assert a.nodes.shape[0] > 4  # it grew
 
 
+PASS_CASES = {
+    **{k: CASES[k] for k in ("bench", "ties")},
+    # the knowledge base's case: passes ("pass" schedule), growth on, every input in the basis
+    "passes+growth": dict(side=2, M=9, D=300, cfg=dict(sigma0=4.0, kappa0=0.2, growth_threshold=0.05, n_iter=300,
+                                                        max_nodes=49)),
+    # the basis in blocks (M > D/2): the compiled engine falls back to the per-step code
+    "blocks+growth": CASES["blocks+growth"],
+}
+
+
+@pytest.mark.parametrize("case", sorted(PASS_CASES))
+def test_compiled_passes_equal_coef_bit_for_bit(case, monkeypatch):
+    """engine "coef_compiled" (coef_kernel.run_pass) gives the "coef" map, errors, norms and draws bit for bit."""
+    monkeypatch.delenv(coef_kernel.ENV_VAR, raising=False)
+    c = PASS_CASES[case]
+    rng = np.random.default_rng(6)
+    X = rng.random((c["M"], c["D"]))
+    W0 = rng.random((c["side"] ** 2, c["D"]))
+    if c.get("same_nodes"):
+        W0[:] = W0[0]
+    kw = dict(c["cfg"])
+    n = kw["n_iter"]
+    cfg = GSOMConfig(initial_nodes=c["side"] ** 2, tau1=n / math.log(kw["sigma0"]), tau2=float(n), **kw)
+    maps = []
+    for engine in ("coef", "coef_compiled"):
+        g = GSOM(W0, cfg, rng=13)
+        log = g.train(X, engine=engine)
+        maps.append((g, log))
+    (a, la), (b, lb) = maps
+    assert lb.engine == "coef_compiled" and np.array_equal(la.n_nodes, lb.n_nodes)
+    assert a.nodes.tobytes() == b.nodes.tobytes() and a._e.tobytes() == b._e.tobytes()
+    assert a._n2.tobytes() == b._n2.tobytes() and a.rng.bit_generator.state == b.rng.bit_generator.state
+    if case == "passes+growth":
+        assert a.nodes.shape[0] > 4
+
+
+def test_lane_dot_is_einsums_matrix_vector_order():
+    rng = np.random.default_rng(2)
+    for N, M in ((4, 3), (9, 8), (16, 17), (36, 40), (49, 65)):
+        C, K = rng.normal(size=(N, M)), rng.normal(size=(M, M))
+        assert [coef_kernel._lane_dot(C[j], K[1]) for j in range(N)] == np.einsum("ij,j->i", C, K[1]).tolist()
+
+
 def test_ties_are_drawn():
     # the compiled winner reports the tie count: the numpy code draws among ties, so must the caller
     cos = np.empty(4)

@@ -29,6 +29,9 @@ def register(sub) -> None:
     p.add_argument("--tasks", type=int, default=None)
     p.add_argument("--transitions", type=int, default=None, help="transitions per task")
     p.add_argument("--arms", nargs="+", choices=ARM_NAMES, default=None, help="arms to run (default all)")
+    p.add_argument("--state-features", choices=("linear", "tabular"), default=None,
+                   help="state features: linear (default) or the reference's table over (cell, collected)")
+    p.add_argument("--max-states", type=int, default=None, help="capacity of the tabular numbering (default 60,000)")
     p.add_argument("--workers", type=int, default=2, help="processes (default 2); results do not depend on it")
     p.add_argument("--json", action="store_true", help="print the JSON summary on stdout")
     p.add_argument("--no-progress", action="store_true")
@@ -39,12 +42,12 @@ def run(args) -> int:
     from evobot_sim.fourroom.report import fig_fourroom
     from evobot_sim.fourroom.study import scaled
 
-    for flag in ("trials", "tasks", "transitions", "workers"):
+    for flag in ("trials", "tasks", "transitions", "workers", "max_states"):
         v = getattr(args, flag)
         if v is not None and v < 1:
-            raise InputError(f"--{flag} must be >= 1, got {v}")
+            raise InputError(f"--{flag.replace('_', '-')} must be >= 1, got {v}")
     over = dict(trials=args.trials, tasks=args.tasks, transitions=args.transitions, seed=args.seed,
-                arms=tuple(args.arms) if args.arms else None)
+                arms=tuple(args.arms) if args.arms else None, features=args.state_features, max_states=args.max_states)
     if args.trials is not None:
         over["trials_per_job"] = args.trials
     cfg = scaled(args.full, **over)

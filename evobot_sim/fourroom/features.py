@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from evobot_sim.errors import InputError
 from evobot_sim.fourroom.world import FourRoomWorld
 
 __all__ = ["StateFeatures", "TabularStateFeatures", "draw_tasks", "rewards"]
@@ -72,11 +73,17 @@ class TabularStateFeatures:
 
     One numbering serves the whole batch and every task of a run, so a state has the same
     feature in every task (the sources' ψ and the stored Q weights refer to the same states).
-    Raises ``RuntimeError`` when more than ``max_states`` states are visited.
+    ``max_states`` must lie in 1 .. n_cells·2^n_objects (:attr:`n_states`); a run that visits
+    more states than it allows is a bad request, not a bug: both raise
+    :class:`evobot_sim.errors.InputError` with a one-line message naming the layout and the number.
     """
 
     def __init__(self, world: FourRoomWorld, max_states: int):
-        self.world, self.n_features = world, int(max_states)
+        self.world, self.n_states = world, world.n_cells << world.n_objects
+        if isinstance(max_states, bool) or int(max_states) != max_states or not 1 <= max_states <= self.n_states:
+            raise InputError(f"{world.layout.source}: max_states must be an integer in 1..{self.n_states} (the "
+                             f"(cell, collected) states of this layout), got {max_states!r}")
+        self.n_features = int(max_states)
         self.index: dict[int, int] = {}
 
     def __call__(self, cell: np.ndarray, collected: np.ndarray) -> np.ndarray:
@@ -85,9 +92,12 @@ class TabularStateFeatures:
         for b, k in enumerate(keys.tolist()):
             i = self.index.get(k)
             if i is None:
-                i = self.index[k] = len(self.index)
+                i = len(self.index)
                 if i >= self.n_features:
-                    raise RuntimeError(f"more than {self.n_features} tabular states visited; raise max_states")
+                    raise InputError(f"{self.world.layout.source}: the tabular features visited more than max_states="
+                                     f"{self.n_features} (cell, collected) states; raise max_states (at most "
+                                     f"{self.n_states})")
+                self.index[k] = i
             idx[b] = i
         out = np.zeros((len(keys), self.n_features))
         out[np.arange(len(keys)), idx] = 1.0

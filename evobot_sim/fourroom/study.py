@@ -22,6 +22,7 @@ workers run the jobs (:mod:`evobot_sim.runner`).
 
 from __future__ import annotations
 
+import os
 from dataclasses import asdict, dataclass, replace
 
 import numpy as np
@@ -38,9 +39,11 @@ from evobot_sim.fourroom.fast_learn import compilable, learn_compiled
 from evobot_sim.fourroom.features import StateFeatures, TabularStateFeatures, draw_tasks
 from evobot_sim.fourroom.task_env import FourRoomTaskEnv
 from evobot_sim.fourroom.world import FourRoomWorld
+from evobot_sim.errors import InputError
 from evobot_sim.runner import Job, report_progress, run_jobs
 
-__all__ = ["FourRoomConfig", "SMALL", "FULL", "task_weights", "run_arm", "run_study", "scaled", "golden_config"]
+__all__ = ["FourRoomConfig", "SMALL", "FULL", "task_weights", "check_size", "run_arm", "run_study", "scaled",
+           "golden_config"]
 
 
 @dataclass(frozen=True)
@@ -114,12 +117,30 @@ def _owners(kb: KnowledgeBase, stored: np.ndarray) -> np.ndarray:
     return (N @ X.T).argmax(axis=1)
 
 
+def check_size(cfg: FourRoomConfig, arm: str, B: int, A: int, F: int, d: int) -> None:
+    """A request whose learner cannot fit in memory is a bad request: :class:`InputError`, one line naming the sizes.
+
+    SF arms hold Θ (B, J, A, F, d) for up to J = ``tasks`` policies (and the compiled loop a
+    copy); Q-learning arms W, traces and a buffer of (B, A, F) each.
+    """
+    sf = arm in SF_ARMS
+    need = B * A * F * 8 * ((cfg.tasks * d * 2) if sf else 3)
+    have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    if need > have / 2:
+        what = f"{B} agents x {cfg.tasks} policies x {A} actions x {F} features x {d}" if sf else \
+            f"{B} agents x {A} actions x {F} features"
+        raise InputError(f"arm {arm!r} with features={cfg.features!r}: {F} state features need {need / 1e9:.1f} GB "
+                         f"({what}), more than half of this machine's {have / 1e9:.1f} GB; lower max_states, "
+                         f"tasks or trials_per_job")
+
+
 def run_arm(cfg: dict, arm: str, trials: list[int]) -> dict:
     """One arm on ``trials`` (one batch): reward per task (B, tasks), advice statistics, and for SF arms ψ's growth."""
     cfg = FourRoomConfig(**{**cfg, "arms": tuple(cfg.get("arms", ARMS))})
     world = FourRoomWorld(load_grid(cfg.layout))
     feats = StateFeatures(world) if cfg.features == "linear" else TabularStateFeatures(world, cfg.max_states)
     B, T, F, d = len(trials), cfg.tasks, feats.n_features, world.d
+    check_size(cfg, arm, B, world.n_actions, F, d)
     w_all = task_weights(cfg, world.n_classes, trials)  # (B, T, d)
     rng = np.random.default_rng([cfg.seed, 2, ARMS.index(arm), int(trials[0])])
     reward = np.zeros((B, T))
@@ -185,13 +206,18 @@ def run_arm(cfg: dict, arm: str, trials: list[int]) -> dict:
     return out
 
 
+#: relative cost of an arm's job: the paper's growth rule retrains a growing knowledge base after every task
+_COST = {**{a: 3 for a, rule in KB_RULE.items() if rule == "paper"}, **{a: 2 for a in (*SF_ARMS, "som_advice_retentive")}}
+
+
 def run_study(cfg: FourRoomConfig, folder=None, workers: int = 2, progress: bool = True) -> dict:
     """Every arm of ``cfg`` on every trial; returns {arm: merged result} with trials in order."""
     base = asdict(cfg)
     base["arms"] = list(cfg.arms)
     blocks = [list(range(s, min(s + cfg.trials_per_job, cfg.trials))) for s in range(0, cfg.trials, cfg.trials_per_job)]
     jobs, index = [], []
-    for arm in cfg.arms:
+    # the longest jobs first (the runner's advice: two workers then finish together); the order changes no result
+    for arm in sorted(cfg.arms, key=lambda a: -_COST.get(a, 1)):
         for blk in blocks:
             jobs.append(Job(run_arm, {"cfg": base, "arm": arm, "trials": blk}, units=cfg.tasks))
             index.append(arm)
