@@ -124,3 +124,12 @@ def test_bench_som_times_the_compiled_step_on_the_same_map(capsys, monkeypatch):
     assert set(res["ratio"]) == {"coef", "coef_kernel"} and all(r > 0 for r in res["ratio"].values())
     assert res["ours_qe"]["coef"] == res["ours_qe"]["coef_kernel"]  # the same map
     assert coef_kernel.ENV_VAR not in os.environ  # the switch is put back
+
+
+def test_interleaved_dots_are_the_row_dots():
+    rng = np.random.default_rng(3)
+    for N, M in ((3, 5), (4, 8), (9, 17), (25, 26), (49, 65)):
+        C, y = rng.normal(size=(N, M)), rng.normal(size=M)
+        out = np.empty(N)
+        coef_kernel._dots(C, y, out)
+        assert out.tolist() == np.einsum("ij,j->i", C, y).tolist()

@@ -136,14 +136,60 @@ def _lane_dot(x, y):
 
 
 @njit(cache=True)
+def _dots(C, y, out):  # pragma: no cover - compiled
+    """out_j = :func:`_lane_dot` (C[j], y) for every row, four rows interleaved (each row's order is unchanged)."""
+    N, n = C.shape
+    j = 0
+    while j + 4 <= N:
+        a0 = a1 = a2 = a3 = 0.0
+        b0 = b1 = b2 = b3 = 0.0
+        i = 0
+        while n - i >= 8:
+            for o in (6, 4, 2, 0):
+                k = i + o
+                yk, yl = y[k], y[k + 1]
+                a0 = C[j, k] * yk + a0
+                b0 = C[j, k + 1] * yl + b0
+                a1 = C[j + 1, k] * yk + a1
+                b1 = C[j + 1, k + 1] * yl + b1
+                a2 = C[j + 2, k] * yk + a2
+                b2 = C[j + 2, k + 1] * yl + b2
+                a3 = C[j + 3, k] * yk + a3
+                b3 = C[j + 3, k + 1] * yl + b3
+            i += 8
+        while i < n:
+            yk = y[i]
+            a0 = C[j, i] * yk + a0
+            a1 = C[j + 1, i] * yk + a1
+            a2 = C[j + 2, i] * yk + a2
+            a3 = C[j + 3, i] * yk + a3
+            if i + 1 < n:
+                yl = y[i + 1]
+                b0 = C[j, i + 1] * yl + b0
+                b1 = C[j + 1, i + 1] * yl + b1
+                b2 = C[j + 2, i + 1] * yl + b2
+                b3 = C[j + 3, i + 1] * yl + b3
+            else:
+                b0 = 0.0 * 0.0 + b0
+                b1 = 0.0 * 0.0 + b1
+                b2 = 0.0 * 0.0 + b2
+                b3 = 0.0 * 0.0 + b3
+            i += 2
+        out[j], out[j + 1], out[j + 2], out[j + 3] = a0 + b0, a1 + b1, a2 + b2, a3 + b3
+        j += 4
+    while j < N:
+        out[j] = _lane_dot(C[j], y)
+        j += 1
+
+
+@njit(cache=True)
 def _run(C, K, beta, G0T, n2, nrm, cos, dots, e, col, picks, pos, side, R, A, B, B2, AB2, A2, since, every, rng,
          tiny):  # pragma: no cover - compiled
     """:func:`present` for ``picks[pos:]`` until the pass ends or a norm refresh is due; returns (pos, since)."""
     N = C.shape[0]
     while pos < picks.shape[0]:
         m = col[picks[pos]]
-        for j in range(N):  # w_j·x_m = Σ_k C_jk·K_km (einsum's order)
-            dots[j] = _lane_dot(C[j], K[m])
+        _dots(C, K[m], dots)  # w_j·x_m = Σ_k C_jk·K_km (einsum's order)
         win, ties = winner(dots, beta, G0T[m], n2, nrm, cos, tiny)
         mval = cos[win]
         if ties > 1:  # ties at random: tied[rng.integers(tied.size)], the numpy code's draw

@@ -44,6 +44,7 @@ class CoefEngine:
         N, M = W0.shape[0], X.shape[0]
         self.W0, self.X, self.K, self.side = W0, X, K, math.isqrt(N)
         self.G0T, self.beta, self.C = np.einsum("mk,nk->mn", X, W0), np.ones(N), np.zeros((N, M))  # G0ᵀ = X·W0ᵀ, β, C
+        self._w0n2: np.ndarray | None = None  # |w0_j|², computed at the first exact refresh (W0 never changes)
 
     def weights(self) -> np.ndarray:
         """Leave coefficient space: w_j = β_j·w0_j + Σ_m C_jm·x_m (a new array)."""
@@ -71,5 +72,7 @@ class CoefEngine:
     def norms(self) -> np.ndarray:
         """Exact |w_j|² = β_j²|w0_j|² + 2β_j·C_j·(X·w0_j) + C_j·K·C_jᵀ (a new array)."""
         K, G0, beta, C = self.K, self.G0T, self.beta, self.C
-        w0 = np.einsum("ij,ij->i", self.W0, self.W0)
+        if self._w0n2 is None:
+            self._w0n2 = np.einsum("ij,ij->i", self.W0, self.W0)
+        w0 = self._w0n2
         return beta * beta * w0 + 2.0 * beta * np.einsum("ij,ji->i", C, G0) + np.einsum("ij,ij->i", np.einsum("nm,ml->nl", C, K), C)
