@@ -28,6 +28,12 @@ Default: ``GSOM.train`` uses it for the "coef" engine unless the environment var
 :class:`~agents.som.engine_coef.CoefEngine` instead, the reference a reader follows;
 ``tests/test_coef_kernel.py`` checks the maps, errors and draws of the two against each other
 bit for bit, and the goldens (``tests/golden/``) give the same cells with either.
+
+:func:`run_pass` (the engine ``"coef_compiled"``, chosen by ``GSOMConfig.engine``) runs a whole
+pass of draws in one compiled call when every input is in the basis (the knowledge base's
+case, M ≤ D/2), returning to Python only for the exact norm refresh: the same :func:`winner`
+and :func:`update` per step, and a tie drawn by the map's generator as numpy draws it
+(``rng.integers(n)``); ``tests/test_coef_kernel.py`` compares its maps with the numpy code's.
 """
 
 from __future__ import annotations
@@ -38,7 +44,7 @@ import os
 import numpy as np
 from numba import njit
 
-__all__ = ["enabled", "row_dot", "products", "winner", "update", "step", "present"]
+__all__ = ["enabled", "row_dot", "products", "winner", "update", "step", "present", "run_pass"]
 
 ENV_VAR = "EVOBOT_SOM_KERNEL"
 
@@ -203,3 +209,47 @@ def present(som, eng, m: int, R: int, A: np.ndarray, B: np.ndarray) -> None:
         tied = np.flatnonzero(cos == mval)
         win = int(tied[som.rng.integers(tied.size)])
         update(win, mval, xn2, R, som._side, m, som._e, som._n2, dots, eng.beta, eng.C, A, B)
+
+
+@njit(cache=True)
+def _run(C, K, beta, G0T, n2, nrm, cos, dots, e, col, picks, pos, side, R, A, B, since, every, rng,
+         tiny):  # pragma: no cover - compiled
+    """:func:`present` for ``picks[pos:]`` until the pass ends or a norm refresh is due; returns (pos, since)."""
+    N = C.shape[0]
+    while pos < picks.shape[0]:
+        m = col[picks[pos]]
+        win, ties = winner(C, K[m], dots, beta, G0T[m], n2, nrm, cos, tiny)
+        mval = cos[win]
+        if ties > 1:  # ties at random: tied[rng.integers(tied.size)], the numpy code's draw
+            k = rng.integers(0, ties)
+            for j in range(N):
+                if cos[j] == mval:
+                    if k == 0:
+                        win = j
+                        break
+                    k -= 1
+        update(win, mval, K[m, m], R, side, m, e, n2, dots, beta, C, A, B)
+        pos += 1
+        since += 1
+        if since >= every:
+            break
+    return pos, since
+
+
+def run_pass(steps, picks, R: int, A: np.ndarray, B: np.ndarray, every: int) -> None:
+    """One pass of the "coef" engine's steps (``steps``: the GSOM's coefficient-space steps) over ``picks``, compiled.
+
+    The same numbers as :meth:`CoefEngine.present` with :meth:`GSOM._step` and the exact norm
+    refresh every ``every`` updates (``steps.since`` counts them across passes); ``A``, ``B``: a = κ·h
+    and 1 - a over the grid offsets (:meth:`agents.som.gsom.GSOM._window`).
+    """
+    som = steps.som
+    eng = som._coef
+    picks = np.ascontiguousarray(picks, dtype=np.int64)
+    pos = 0
+    while pos < picks.shape[0]:
+        pos, steps.since = _run(eng.C, eng.K, eng.beta, eng.G0T, som._n2, som._nrm, som._cos, som._dots, som._e,
+                                steps.col, picks, pos, som._side, R, A, B, steps.since, every, som.rng, 1e-300)
+        if steps.since >= every:
+            som._refresh_norms()
+            steps.since = 0

@@ -48,7 +48,8 @@ no-op where h = 0), norms updated in O(N) from the winner-search dot products (e
 refresh every 128 steps).  ``"coef"`` (:mod:`agents.som.engine_coef`): the nodes as
 w_j = β_j·w0_j + Σ_m C_jm·x_m over a basis of inputs, O(N·M) per step; its step runs
 compiled (:mod:`agents.som.coef_kernel`, the same numbers as the numpy code, which
-``EVOBOT_SOM_KERNEL=0`` selects).  Per-step products use ``np.einsum`` (a fixed summation order, so the map does not depend on the
+``EVOBOT_SOM_KERNEL=0`` selects).  ``"coef_compiled"``: "coef" with whole passes compiled
+(:func:`agents.som.coef_kernel.run_pass`), bit for bit.  Per-step products use ``np.einsum`` (a fixed summation order, so the map does not depend on the
 machine's BLAS kernel; threaded BLAS is also slower on products this small).  On 64 nodes × 4015
 dimensions, 65 inputs, 1000 passes "coef" is about 20× faster than "direct" (``evobot-sim bench som``).  ``"span"`` (:mod:`agents.som.engine_span`, opt-in through
 ``GSOMConfig.engine``): coefficients over [initial nodes; inputs] with the node·input
@@ -358,12 +359,12 @@ class _DirectSteps:
 
 
 class _CoefSteps(_DirectSteps):
-    """Lines 3, 6-12 in coefficient space over a basis of inputs (:mod:`agents.som.engine_coef`)."""
+    """Lines 3, 6-12 in coefficient space over a basis of inputs (:mod:`agents.som.engine_coef`); compiled: "coef_compiled"."""
 
-    def __init__(self, som: GSOM, X: np.ndarray, xn2: np.ndarray):
+    def __init__(self, som: GSOM, X: np.ndarray, xn2: np.ndarray, compiled: bool = False):
         super().__init__(som, X, xn2)
         M, D = X.shape
-        self.col, self.kernel = np.full(M, -1, dtype=np.int64), coef_kernel.enabled()  # basis column per input; compiled step unless switched off
+        self.col, self.kernel, self.compiled = np.full(M, -1, dtype=np.int64), coef_kernel.enabled(), compiled
         if M <= D // 2:
             self.start_basis(np.arange(M))  # basis = all inputs; else blocks of upcoming draws
 
@@ -378,6 +379,9 @@ class _CoefSteps(_DirectSteps):
 
     def run(self, picks: np.ndarray, start: int, count: int, sigma: float, kappa: float) -> None:
         som, col = self.som, self.col
+        if self.compiled and (col >= 0).all():
+            R, A, B = som._window(sigma, kappa)
+            return coef_kernel.run_pass(self, picks[start: start + count], R, A, B, max(_REFRESH, som._coef.X.shape[0]))
         if self.kernel:
             R, A, B = som._window(sigma, kappa)  # a = κh and 1-a; the kernel forms the other factors
         else:
@@ -404,4 +408,4 @@ class _SpanSteps:
         som._span.run(picks[start: start + count].tolist(), sigma, kappa, som._e, som.rng)
 
 
-_ENGINE_STEPS = {"direct": _DirectSteps, "coef": _CoefSteps, "span": _SpanSteps}
+_ENGINE_STEPS = {"direct": _DirectSteps, "coef": _CoefSteps, "span": _SpanSteps, "coef_compiled": lambda *a: _CoefSteps(*a, compiled=True)}

@@ -12,6 +12,9 @@ bench's default of 10 trials (the reference runs 20).  The learners are linear i
 :class:`evobot_sim.fourroom.features.StateFeatures` (a deviation from the reference's table;
 docs/deviations.md).
 
+The steps run compiled (:mod:`evobot_sim.fourroom.fast_learn`: the numbers of
+:func:`agents.episodes.learn`, ``engine="python"``, which the tabular features always use).
+
 A job is one arm on a block of trials learned as one batch (B = trials in the block); its
 generator is seeded by ``(seed, arm id, first trial)``, so results do not depend on how many
 workers run the jobs (:mod:`evobot_sim.runner`).
@@ -19,6 +22,7 @@ workers run the jobs (:mod:`evobot_sim.runner`).
 
 from __future__ import annotations
 
+import os
 from dataclasses import asdict, dataclass, replace
 
 import numpy as np
@@ -31,12 +35,15 @@ from agents.som import GSOMConfig, KnowledgeBase
 from agents.som.retentive import GrowthRule
 from arena.grid_layout import load_grid
 from evobot_sim.fourroom.arms import ARMS, KB_RULE, SF_ARMS, WinnerCounter, make_strategy
+from evobot_sim.fourroom.fast_learn import compilable, learn_compiled
 from evobot_sim.fourroom.features import StateFeatures, TabularStateFeatures, draw_tasks
 from evobot_sim.fourroom.task_env import FourRoomTaskEnv
 from evobot_sim.fourroom.world import FourRoomWorld
+from evobot_sim.errors import InputError
 from evobot_sim.runner import Job, report_progress, run_jobs
 
-__all__ = ["FourRoomConfig", "SMALL", "FULL", "task_weights", "run_arm", "run_study", "scaled", "golden_config"]
+__all__ = ["FourRoomConfig", "SMALL", "FULL", "task_weights", "check_size", "run_arm", "run_study", "scaled",
+           "golden_config"]
 
 
 @dataclass(frozen=True)
@@ -62,6 +69,9 @@ class FourRoomConfig:
     kb_iterations: int = 1000  # N_iter of the knowledge base's GSOM (Algorithm 1)
     features: str = "linear"  # "linear" (StateFeatures) or "tabular" (the reference's table, TabularStateFeatures)
     max_states: int = 60_000  # capacity of the tabular numbering
+    # how the steps are computed, not a setting of the experiment: "compiled" (evobot_sim.fourroom.fast_learn,
+    # the reference's numbers; the tabular features fall back to the reference) or "python" (agents.episodes.learn)
+    engine: str = "compiled"
     trials_per_job: int = 10
     seed: int = 0
     arms: tuple = ARMS
@@ -70,6 +80,8 @@ class FourRoomConfig:
         for name in ("trials", "tasks", "transitions", "episode_cap", "kb_iterations", "trials_per_job"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)}")
+        if self.engine not in ("compiled", "python"):
+            raise ValueError(f"engine must be 'compiled' or 'python', got {self.engine!r}")
         if self.features not in ("linear", "tabular"):
             raise ValueError(f"features must be 'linear' or 'tabular', got {self.features!r}")
         unknown = [a for a in self.arms if a not in ARMS]
@@ -105,12 +117,30 @@ def _owners(kb: KnowledgeBase, stored: np.ndarray) -> np.ndarray:
     return (N @ X.T).argmax(axis=1)
 
 
+def check_size(cfg: FourRoomConfig, arm: str, B: int, A: int, F: int, d: int) -> None:
+    """A request whose learner cannot fit in memory is a bad request: :class:`InputError`, one line naming the sizes.
+
+    SF arms hold Θ (B, J, A, F, d) for up to J = ``tasks`` policies (and the compiled loop a
+    copy); Q-learning arms W, traces and a buffer of (B, A, F) each.
+    """
+    sf = arm in SF_ARMS
+    need = B * A * F * 8 * ((cfg.tasks * d * 2) if sf else 3)
+    have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    if need > have / 2:
+        what = f"{B} agents x {cfg.tasks} policies x {A} actions x {F} features x {d}" if sf else \
+            f"{B} agents x {A} actions x {F} features"
+        raise InputError(f"arm {arm!r} with features={cfg.features!r}: {F} state features need {need / 1e9:.1f} GB "
+                         f"({what}), more than half of this machine's {have / 1e9:.1f} GB; lower max_states, "
+                         f"tasks or trials_per_job")
+
+
 def run_arm(cfg: dict, arm: str, trials: list[int]) -> dict:
     """One arm on ``trials`` (one batch): reward per task (B, tasks), advice statistics, and for SF arms ψ's growth."""
     cfg = FourRoomConfig(**{**cfg, "arms": tuple(cfg.get("arms", ARMS))})
     world = FourRoomWorld(load_grid(cfg.layout))
     feats = StateFeatures(world) if cfg.features == "linear" else TabularStateFeatures(world, cfg.max_states)
     B, T, F, d = len(trials), cfg.tasks, feats.n_features, world.d
+    check_size(cfg, arm, B, world.n_actions, F, d)
     w_all = task_weights(cfg, world.n_classes, trials)  # (B, T, d)
     rng = np.random.default_rng([cfg.seed, 2, ARMS.index(arm), int(trials[0])])
     reward = np.zeros((B, T))
@@ -122,7 +152,8 @@ def run_arm(cfg: dict, arm: str, trials: list[int]) -> dict:
     kbs = None
     if arm in KB_RULE:
         rule = GrowthRule(KB_RULE[arm], cfg.rho)
-        kbs = [KnowledgeBase(world.n_actions, F, config=GSOMConfig(n_iter=cfg.kb_iterations),
+        gsom = GSOMConfig(n_iter=cfg.kb_iterations, engine="coef_compiled" if cfg.engine == "compiled" else "auto")
+        kbs = [KnowledgeBase(world.n_actions, F, config=gsom,
                              seed=int(np.random.default_rng([cfg.seed, 3, int(i)]).integers(2**62)), rule=rule)
                for i in trials]
     stored: list[list[np.ndarray]] = [[] for _ in range(B)]
@@ -139,8 +170,11 @@ def run_arm(cfg: dict, arm: str, trials: list[int]) -> dict:
         else:
             learner = make_learner(B, 1, world.n_actions, F, _q_config(cfg), rng)
         strategy = make_strategy(arm, cfg.epsilon, kbs, stored, cfg.threshold, cfg.gamma)
-        log = learn(env, learner, 0, strategy, n_episodes=cfg.transitions, rng=rng, max_steps=cfg.episode_cap,
-                    step_budget=cfg.transitions)
+        if cfg.engine == "compiled" and compilable(env, learner, strategy) is None:
+            log = learn_compiled(env, learner, 0, strategy, cfg.transitions, rng, cfg.episode_cap, cfg.transitions)
+        else:
+            log = learn(env, learner, 0, strategy, n_episodes=cfg.transitions, rng=rng, max_steps=cfg.episode_cap,
+                        step_budget=cfg.transitions)
         report_progress(1)
         reward[:, t] = log.returns.sum(axis=1)
         episodes[:, t] = (log.steps > 0).sum(axis=1)
@@ -172,13 +206,18 @@ def run_arm(cfg: dict, arm: str, trials: list[int]) -> dict:
     return out
 
 
+#: relative cost of an arm's job: the paper's growth rule retrains a growing knowledge base after every task
+_COST = {**{a: 3 for a, rule in KB_RULE.items() if rule == "paper"}, **{a: 2 for a in (*SF_ARMS, "som_advice_retentive")}}
+
+
 def run_study(cfg: FourRoomConfig, folder=None, workers: int = 2, progress: bool = True) -> dict:
     """Every arm of ``cfg`` on every trial; returns {arm: merged result} with trials in order."""
     base = asdict(cfg)
     base["arms"] = list(cfg.arms)
     blocks = [list(range(s, min(s + cfg.trials_per_job, cfg.trials))) for s in range(0, cfg.trials, cfg.trials_per_job)]
     jobs, index = [], []
-    for arm in cfg.arms:
+    # the longest jobs first (the runner's advice: two workers then finish together); the order changes no result
+    for arm in sorted(cfg.arms, key=lambda a: -_COST.get(a, 1)):
         for blk in blocks:
             jobs.append(Job(run_arm, {"cfg": base, "arm": arm, "trials": blk}, units=cfg.tasks))
             index.append(arm)
