@@ -155,7 +155,8 @@ def robot_returns() -> tuple[list[str], list[list]]:
 
     from agents.som.knowledge_base import KnowledgeBase
 
-    from evobot_sim.studies.robot_study import RobotStudyConfig, _explore_job
+    from evobot_sim.studies.robot_config import RobotStudyConfig
+    from evobot_sim.studies.robot_exploration import explore_job as _explore_job
     from evobot_sim.studies.target_runs import target_job as _target_job
 
     c = replace(RobotStudyConfig(), explore_s=200.0, runs=1, run_s=20.0, physics="fast", targets=("T1",))

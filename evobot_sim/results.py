@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import io
 import platform
+from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 
@@ -17,7 +18,8 @@ import numpy as np
 from agents.io.atomic import atomic_write_json, atomic_write_text
 from evobot_sim import plots
 
-__all__ = ["mean_ci95", "paired_auc", "welch_ci95", "welch_half_width", "t95", "versions", "write_csv", "write_figure", "write_summary"]
+__all__ = ["Plot", "Table", "mean_ci95", "paired_auc", "welch_ci95", "welch_half_width", "t95", "versions", "write_csv",
+           "write_figure", "write_files", "write_plot", "write_summary"]
 
 # two-sided 95% Student-t critical values for n-1 degrees of freedom (n = 2..30), else normal
 _T95 = [12.71, 4.30, 3.18, 2.78, 2.57, 2.45, 2.36, 2.31, 2.26, 2.23, 2.20, 2.18, 2.16, 2.14, 2.13, 2.12, 2.11, 2.10,
@@ -97,6 +99,34 @@ def write_plot(fig, png: Path, *tables: tuple[Path, list[str], list]) -> Path:
     for path, header, rows in tables:
         write_csv(path, header, rows)
     return Path(png)
+
+
+@dataclass(frozen=True)
+class Table:
+    """A CSV to write (:func:`write_files`): exactly what a figure plots, or a table of its own."""
+
+    path: Path
+    header: list
+    rows: list
+
+
+@dataclass(frozen=True)
+class Plot:
+    """A figure to write as ``png``, then the :class:`Table` of exactly what it plots (:func:`write_files`)."""
+
+    fig: object
+    png: Path
+    tables: tuple = ()
+
+
+def write_files(files) -> None:
+    """A report's files in order: a :class:`Plot` as its PNG, then its CSVs (:func:`write_plot`); a :class:`Table`
+    as a CSV."""
+    for f in files:
+        if isinstance(f, Plot):
+            write_plot(f.fig, f.png, *((t.path, t.header, t.rows) for t in f.tables))
+        else:
+            write_csv(f.path, f.header, f.rows)
 
 
 def write_csv(path: Path, header: list[str], rows) -> None:

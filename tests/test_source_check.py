@@ -148,7 +148,8 @@ def test_env_kwargs_reach_the_env():
 
 
 def test_weights_are_found_in_a_study_folder(tmp_path):
-    from evobot_sim.studies.robot_study import RobotStudyConfig, _explore_job
+    from evobot_sim.studies.robot_config import RobotStudyConfig
+    from evobot_sim.studies.robot_exploration import explore_job as _explore_job
 
     cfg = RobotStudyConfig(explore_s=10.0, physics="fast")
     W = np.random.default_rng(0).random((2, N_ACTIONS * F))
@@ -165,12 +166,13 @@ def test_weights_are_found_in_a_study_folder(tmp_path):
 
 def test_a_study_folders_saved_source_weights_come_first(tmp_path):
     """A pooled demo caches its jobs in the demo folder, not the study's: the saved weights are what counts."""
-    from evobot_sim.studies.robot_study import RobotStudyConfig, _save_source_weights
+    from evobot_sim.studies.robot_config import RobotStudyConfig
+    from evobot_sim.studies.study_jobs import write_source_weights
 
     cfg = RobotStudyConfig(explore_s=10.0, physics="fast")
     W = np.random.default_rng(1).random((2, N_ACTIONS * F))
-    _save_source_weights(tmp_path / "source_weights.npz", W, ["S2", "S3"], np.array([[0, 1.0, 0], [0, 0, 1.0]]),
-                         cfg, "fp")
+    write_source_weights(tmp_path / "source_weights.npz", W, ["S2", "S3"], np.array([[0, 1.0, 0], [0, 0, 1.0]]),
+                         cfg.arena, cfg.representation, "fp")
     (tmp_path / "summary.json").write_text(json.dumps({"config": cfg.to_dict()}))
     got, names, _ = weights_from_study(tmp_path)  # no jobs/ folder at all
     np.testing.assert_array_equal(got, W)

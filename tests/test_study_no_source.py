@@ -15,7 +15,7 @@ from agents.som.gsom import GSOMConfig
 from agents.som.knowledge_base import KnowledgeBase
 from evobot_sim.cli import main
 from evobot_sim.robot.features import robot_spec
-from evobot_sim.studies.robot_study import skipped_arms
+from evobot_sim.studies.study_jobs import skipped_arms
 
 # the smallest study: 10 s of exploration (30 random steps find no goal), 1 run of 5 s per arm
 TINY = ["study", "--explore-s", "10", "--runs", "1", "--run-s", "5", "--physics", "fast", "--workers", "1",

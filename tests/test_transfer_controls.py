@@ -106,7 +106,7 @@ def test_fqi_sources_learn_the_gating_from_a_short_log(tiny_runs):
 
 
 def test_the_online_learner_is_still_the_default_and_fqi_sees_the_same_stream(tmp_path):
-    from evobot_sim.studies.robot_study import _explore_job
+    from evobot_sim.studies.robot_exploration import explore_job as _explore_job
 
     assert RobotStudyConfig().source_learner == "online" and RobotStudyConfig().representation == "bins"
     base = replace(TINY, explore_s=40.0, strategies=("epsilon_greedy",))

@@ -4,7 +4,8 @@ from pathlib import Path
 import numpy as np
 from evobot_sim.runner import _load
 from evobot_sim.studies.robot_config import RobotStudyConfig
-from evobot_sim.studies import robot_sfql
+from evobot_sim.results import write_files
+from evobot_sim.studies import sfql_verdicts
 
 study = Path(sys.argv[1]); figdir = Path(sys.argv[2]); figdir.mkdir(parents=True, exist_ok=True)
 s = json.load(open(study / "summary.json"))
@@ -32,7 +33,9 @@ arms = list(dict.fromkeys(r["strategy"] for r in rows))
 runs = {a: [by[(a, r)] for r in range(cfg.runs) if (a, r) in by] for a in arms}
 print({a: len(v) for a, v in runs.items()})
 diffs = s["sfql"]["differences"]
-files = robot_sfql.write_sfql_figure(cfg, figdir, runs, diffs)
+figure = sfql_verdicts.sfql_figure(figdir, T, runs, diffs, cfg.run_s, cfg.control_hz)
+write_files([figure])
+files = [figure.png.name, *(t.path.name for t in figure.tables)]
 # extra diagnostics: w learned vs true, per sfql run
 out = []
 for a in ("sfql", "sfql_oracle_w"):
@@ -41,14 +44,14 @@ for a in ("sfql", "sfql_oracle_w"):
             wf, wt = res["w_final"][k], res["w_true"][k]
             goal_idx = int(np.flatnonzero(wt == wt.max())[0])
             out.append([a, r, t, float(res["return"][k]), int(res["goals"][k]), float(res["advice_share"][k]),
-                        int(res["source_refinements"][k]), float(wf[goal_idx]), float(wf[-1]), robot_sfql.jumpstart(res, k, cfg)])
+                        int(res["source_refinements"][k]), float(wf[goal_idx]), float(wf[-1]), sfql_verdicts.jumpstart(res, k, cfg.control_hz)])
 from evobot_sim.results import write_csv
 write_csv(figdir / "sfql_runs.csv", ["arm", "run", "target", "return", "goals", "gpi_source_share", "source_refinements",
                                      "w_goal_learned", "w_const_learned", "jumpstart_60s"], out)
 js = []
 for a, res in runs.items():
     for k, t in enumerate(T):
-        v = np.array([robot_sfql.jumpstart(r, k, cfg) for r in res])
+        v = np.array([sfql_verdicts.jumpstart(r, k, cfg.control_hz) for r in res])
         js.append([t, a, float(v.mean()), float(v.std(ddof=1))])
 write_csv(figdir / "jumpstart.csv", ["target", "arm", "mean_return_first_60s", "sd"], js)
 print(files)

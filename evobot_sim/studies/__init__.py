@@ -3,8 +3,10 @@
 ``robot_study``
     the transfer study: exploration, source tasks, knowledge base, targets
     (:func:`~evobot_sim.studies.robot_study.run_robot_study`, :class:`~evobot_sim.studies.robot_study.RobotStudyConfig`).
+``study_jobs``, ``study_checks``
+    its knowledge files and target jobs; its checks, as jobs.
 ``report``
-    its figures, CSVs and summary.
+    its report, one entry point: the checks' reports, figures, CSVs, verdicts, the replay, the summary.
 ``arena_check``
     the share of free poses that count as "close" to an obstacle.
 ``source_check``

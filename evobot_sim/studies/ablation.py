@@ -37,19 +37,24 @@ from pathlib import Path
 import numpy as np
 
 from agents.qlearning.fqi import FQIConfig
-from agents.features import FeatureSpec
 from agents.som.gsom import GSOMConfig
 from agents.som.knowledge_base import KnowledgeBase
 from agents.qlearning.qlambda import QLambdaConfig
 
 from evobot_sim import plots
 from evobot_sim.results import mean_ci95, paired_auc, versions, write_csv, write_summary
+from evobot_sim.robot.features import robot_spec
+from evobot_sim.robot.world import resolve_layout
+from evobot_sim.runner import Job, run_jobs
+from evobot_sim.studies.arena_check import close_share, write_arena_report
 from evobot_sim.studies.evaluation import EVAL_MEASURES, eval_measure
 from evobot_sim.studies.report import arm_of
-from evobot_sim.studies.robot_study import (RobotStudyConfig, _explore_job, _save_source_weights, _target_jobs,
-                                            arena_summary, check_goals, check_sources, source_names)
-from evobot_sim.runner import Job, run_jobs
-from evobot_sim.robot.features import robot_spec
+from evobot_sim.studies.robot_config import RobotStudyConfig
+from evobot_sim.studies.robot_exploration import explore_job
+from evobot_sim.studies.robot_study import require_goals
+from evobot_sim.studies.source_check import write_source_report
+from evobot_sim.studies.study_checks import run_study_source_check
+from evobot_sim.studies.study_jobs import plan_target_jobs, source_names, write_arm_knowledge, write_source_weights
 
 __all__ = ["AblationConfig", "run_ablation"]
 
@@ -132,25 +137,21 @@ def windows(rewards: np.ndarray, hz: float, first_s: float) -> dict:
 def run_ablation(cfg: AblationConfig, out_dir: str | Path, workers: int = 2, progress: bool = True,
                  backend: str = "process") -> dict:
     """Run the grid; write ``ablation.csv`` / ``.png``, ``arena_check.*``, ``cells/*/`` and ``summary.json``; return the summary."""
-    from evobot_sim.studies.arena_check import close_share, write_arena_report
-    from evobot_sim.robot.world import resolve_layout
-    from evobot_sim.studies.source_check import write_source_report
-
     t0 = time.perf_counter()
     out = Path(out_dir)
     layouts = {a: resolve_layout(a) for a in cfg.arenas}  # a bad arena fails here, before any work
     for L in layouts.values():
-        check_goals(L, cfg.targets)
+        require_goals(L, cfg.targets)
     out.mkdir(parents=True, exist_ok=True)
 
     # 1. arena check: how much of the floor counts as "close"
     checks = [close_share(layouts[a], n_poses=cfg.arena_poses, seed=cfg.seed) for a in cfg.arenas]
     write_arena_report(checks, out)
-    arena_check = {a: arena_summary(c) for a, c in zip(cfg.arenas, checks)}
+    arena_check = {a: c.summary() for a, c in zip(cfg.arenas, checks)}
 
     # 2. one exploration per cell (paper: 1 h of random driving), all cells in one pool
     studies = {c: cfg.study(*c) for c in cfg.cells}
-    explored = run_jobs([Job(_explore_job, {"cfg": studies[c].to_dict()}, f"explore:{_cell_name(*c)}") for c in cfg.cells],
+    explored = run_jobs([Job(explore_job, {"cfg": studies[c].to_dict()}, f"explore:{_cell_name(*c)}") for c in cfg.cells],
                         out, workers=workers, progress=progress, desc="explorations", backend=backend)
     explored = dict(zip(cfg.cells, explored))
 
@@ -168,10 +169,12 @@ def run_ablation(cfg: AblationConfig, out_dir: str | Path, workers: int = 2, pro
         if len(W):
             kb.build(W)
         kb.save(cell_dir / "knowledge_base.npz")
-        _save_source_weights(cell_dir / "source_weights.npz", W, names, e["patterns"], s, fingerprint)
+        write_source_weights(cell_dir / "source_weights.npz", W, names, e["patterns"], s.arena, s.representation,
+                             fingerprint)
         if len(W):  # the cell's arms, with the controls' own knowledge bases (fixed_source, unrelated_kb)
-            jobs += _target_jobs(s, cell_dir, cell_dir / "knowledge_base.npz", e, names, fingerprint)
-        res = check_sources(s, layouts[arena], W, names, workers, progress, out, backend=backend)
+            kbs = write_arm_knowledge(s, cell_dir, cell_dir / "knowledge_base.npz", e, names, fingerprint, s.strategies)
+            jobs += plan_target_jobs(s, s.strategies, kbs, names)
+        res = run_study_source_check(s, layouts[arena], W, names, workers, progress, out, backend=backend)
         if res is not None:
             write_source_report(res, cell_dir)
             source[c] = {"verdict": res["verdict"], "transfer_evaluable": res["transfer_evaluable"],

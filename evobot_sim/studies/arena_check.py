@@ -76,6 +76,12 @@ class ArenaCheck:
         d["grid_count"] = self.grid_count.tolist()
         return d
 
+    def summary(self) -> dict:
+        """For a summary.json: the numbers and the printable line, no maps."""
+        out = {k: v for k, v in self.to_dict().items() if k not in ("grid_close", "grid_count")}
+        out["line"] = self.line()
+        return out
+
     def line(self) -> str:
         """One printable line."""
         return (f"{self.layout}: close {100 * self.close_share:.1f} % of {self.n_free} collision-free poses "

@@ -13,7 +13,7 @@ MDD is "not detectable with this protocol", not "absent".
 
 :func:`power_table` is the study's table of it: every arm's gain over ε-greedy in goals per run
 (and, under the "eval" protocol, in the evaluation measures of :mod:`evobot_sim.studies.evaluation`)
-beside its 95 % Welch half-width and its MDD, in ``power.csv`` and the summary's ``power``.
+beside its 95 % Welch half-width and its MDD, for ``power.csv`` and the summary's ``power``.
 
 The t quantile is :func:`scipy.stats.t.ppf` when scipy is installed; otherwise the Cornish–Fisher
 expansion of the normal quantile (Abramowitz & Stegun 26.7.5; within 4·10⁻³ of the exact value
@@ -27,7 +27,7 @@ from statistics import NormalDist
 
 import numpy as np
 
-from evobot_sim.results import write_csv
+from evobot_sim.results import Table
 from evobot_sim.studies.evaluation import EVAL_MEASURES, eval_measure
 
 try:
@@ -93,22 +93,22 @@ def mdd_row(a, b) -> dict:
             "df": round(df, 2) if math.isfinite(df) else None}
 
 
-def power_table(cfg, out, arms, by) -> dict:
-    """``{target: {arm: {measure: mdd_row}}}`` of every arm against ε-greedy (empty without it); writes power.csv."""
-    runs = {a: [by[(a, r)] for r in range(cfg.runs) if (a, r) in by] for a in arms}
+def power_table(out, targets, runs: dict, protocol: str, control_hz: float) -> tuple[dict, list]:
+    """``{target: {arm: {measure: mdd_row}}}`` of every arm of ``runs`` (its runs, by arm) against ε-greedy, and
+    ``power.csv`` in ``out`` (empty, and no file, without ε-greedy)."""
     if not runs.get(BASELINE):
-        return {}
-    measures = ["goals"] + (list(EVAL_MEASURES) if cfg.protocol == "eval" else [])
+        return {}, []
+    measures = ["goals"] + (list(EVAL_MEASURES) if protocol == "eval" else [])
 
     def values(a: str, m: str, k: int) -> np.ndarray:
         if m == "goals":
             return np.array([float(r["goals"][k]) for r in runs[a]])
-        return np.array([eval_measure(r, m, k, cfg.control_hz) for r in runs[a]])
+        return np.array([eval_measure(r, m, k, control_hz) for r in runs[a]])
 
     table, rows = {}, []
-    for k, t in enumerate(cfg.targets):
+    for k, t in enumerate(targets):
         table[t] = {}
-        for a in arms:
+        for a in runs:
             if a == BASELINE or not runs.get(a):
                 continue
             table[t][a] = {}
@@ -119,9 +119,8 @@ def power_table(cfg, out, arms, by) -> dict:
                 lo, hi = e["diff"] - e["ci95"], e["diff"] + e["ci95"]
                 e["verdict"] = "higher" if lo > 0 else "lower" if hi < 0 else "n.s."
                 rows.append([t, a, m, e["diff"], e["ci95"], e["mdd"], *e["n"], e["verdict"]])
-    write_csv(out / "power.csv", ["target", "arm", "measure", "diff_minus_epsilon_greedy", "ci95_welch",
-                                  "mdd_95_80", "runs_arm", "runs_epsilon_greedy", "verdict"], rows)
-    return table
+    return table, [Table(out / "power.csv", ["target", "arm", "measure", "diff_minus_epsilon_greedy", "ci95_welch",
+                                             "mdd_95_80", "runs_arm", "runs_epsilon_greedy", "verdict"], rows)]
 
 
 def visibility(table: dict, arms=("own_goal_source", "planner_advice")) -> dict:

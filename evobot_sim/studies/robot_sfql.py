@@ -39,12 +39,8 @@ The target arms (:func:`sfql_target_job`)
     source, per state and informed by the target's observed rewards.  ``advice_share`` is
     its advised share; ``advised_by`` (T, J) counts the advised steps each source won.
 
-The report (:func:`sfql_report`) adds ``sfql.csv``: every SF arm minus every other arm in
-return, goals, penalised steps and the **jump-start** — the sum of the target's rewards
-over the first ``JUMPSTART_S`` = 60 s (180 control steps) of its run, from the fresh
-world's first step, across re-placements at the goal (the robot has no episodes of fixed
-length) — with 95 % Welch intervals, and the ψ fit's time against the exploration's wall time; and
-``sfql_robot.png`` with its CSVs (:func:`write_sfql_figure`).
+What the report says of the SF arms (the jump-start, their differences, the ψ fit's time) is
+:mod:`evobot_sim.studies.sfql_verdicts`.
 """
 
 from __future__ import annotations
@@ -68,12 +64,9 @@ from agents.sf.successor_features import SFConfig, SFQLAgent, SuccessorFeatures
 from agents.sf.sf_file import load_successor_features, save_successor_features
 
 from evobot_sim.robot.reward import reward_features as robot_reward_features
-from evobot_sim.studies.robot_config import REGISTRY, SFQL, RobotStudyConfig, make_env
+from evobot_sim.studies.robot_config import REGISTRY, RobotStudyConfig, make_env
 
-__all__ = ["JUMPSTART_S", "goal_bits", "reward_features", "source_successor_features", "write_source_sf",
-           "sfql_target_job", "sfql_report", "write_sfql_figure"]
-
-JUMPSTART_S = 60.0
+__all__ = ["goal_bits", "reward_features", "source_successor_features", "write_source_sf", "sfql_target_job"]
 
 
 def _goals(layout, targets) -> tuple[np.ndarray, np.ndarray]:
@@ -239,96 +232,3 @@ def _patterns_of(src: SuccessorFeatures, n_targets: int) -> np.ndarray:
     bits = [name.split(":", 1)[1] for name in src.feature_names[:J]]
     P = np.array([[int(b) for b in s] for s in bits], float)
     return P[:, :P.shape[1] - n_targets]
-
-
-def jumpstart(run: dict, k: int, c: RobotStudyConfig) -> float:
-    """The target's return over the first :data:`JUMPSTART_S` seconds of the run (module docstring)."""
-    return float(np.nansum(np.asarray(run["rewards"][k])[:c.steps(JUMPSTART_S)]))
-
-
-def sfql_report(cfg: RobotStudyConfig, out: Path, arms, by, explored) -> dict:
-    """``sfql.csv``: every SF arm − every other arm (return, goals, penalised, jump-start; 95 % Welch); times."""
-    from evobot_sim.results import write_csv
-    from evobot_sim.studies.transfer_verdicts import _diff, _measure
-
-    runs = {a: [by[(a, r)] for r in range(cfg.runs) if (a, r) in by] for a in arms}
-    rows, diffs = [], {}
-    for base in [a for a in SFQL if runs.get(a)]:
-        diffs[base] = {}
-        for k, t in enumerate(cfg.targets):
-            diffs[base][t] = {}
-            for other in [a for a in arms if a != base and runs.get(a)]:
-                e = diffs[base][t][other] = {}
-                for m in ("return", "goals", "penalised", "jumpstart"):
-                    x, y = (np.array([jumpstart(r, k, cfg) if m == "jumpstart" else _measure(r, m, k)
-                                      for r in runs[a]], float) for a in (base, other))
-                    e[m] = _diff(x, y)
-                    rows.append([base, other, t, m, e[m]["diff"], e[m]["ci95"], e[m]["verdict"]])
-    write_csv(out / "sfql.csv", ["base", "other", "target", "measure", "diff_base_minus_other", "ci95", "verdict"], rows)
-    gpi = {a: {t: round(float(np.mean([r["advice_share"][k] for r in runs[a]])), 4) for k, t in enumerate(cfg.targets)}
-           for a in SFQL if runs.get(a)}
-    write_sfql_figure(cfg, out, {a: runs[a] for a in arms if runs.get(a)}, diffs)
-    return {"differences": diffs, "jumpstart_s": JUMPSTART_S, "gpi_source_share": gpi,
-            "psi_fit_s": round(float(explored.get("sf_seconds", float("nan"))), 2),
-            "psi_fit_iterations": int(explored.get("sf_iterations", 0)),
-            "psi_fit_converged": bool(explored.get("sf_converged", False)),
-            "exploration_wall_s": round(float(explored.get("explore_wall_s", float("nan"))), 2)}
-
-
-def write_sfql_figure(cfg: RobotStudyConfig, out: Path, runs: dict, diffs: dict) -> list[str]:
-    """``sfql_robot.png`` / ``sfql_cumulative.csv`` / ``sfql_differences.csv``: what SFQL does over a run, and its gaps.
-
-    Left column per target: the mean cumulative reward over the run (every arm; the dashed line
-    is the jump-start window's end).  Right: every SF arm minus SOM advice, ε-greedy and greedy
-    in return, jump-start and the return's two parts (+110 × Δgoals, −90 × Δpenalised), 95 % Welch.
-    """
-    from evobot_sim import plots
-    from evobot_sim.results import write_plot
-
-    targets, n = list(cfg.targets), cfg.steps(cfg.run_s)
-    t_s = np.arange(1, n + 1) / cfg.control_hz
-    fig, axes = plots.plt.subplots(2, len(targets), figsize=(3.8 * len(targets), 7.6), squeeze=False)
-    fig.subplots_adjust(hspace=0.45)
-    cum_rows, diff_rows = [], []
-    for k, t in enumerate(targets):
-        ax = axes[0, k]
-        for arm, res in runs.items():
-            if not res:
-                continue
-            cum = np.nancumsum(np.array([r["rewards"][k] for r in res], float), axis=1).mean(axis=0)
-            ax.plot(t_s, cum, label=arm, color=plots.COLOURS.get(arm), lw=1.2)
-            cum_rows += [[t, arm, float(ts), float(v)] for ts, v in zip(t_s[2::3], cum[2::3])]
-        ax.axvline(JUMPSTART_S, color="grey", ls="--", lw=0.8)
-        ax.set_title(f"{t}: mean cumulative reward", fontsize=9)
-        ax.set_xlabel("time (s)")
-        ax = axes[1, k]
-        bars = [(base, other) for base in diffs for other in ("som_advice", "epsilon_greedy", "greedy")
-                if other in diffs[base].get(t, {})]
-        x = np.arange(len(bars))
-        for i, (m, colour) in enumerate((("return", "k"), ("jumpstart", "#2ca02c"))):
-            d = [diffs[b][t][o][m]["diff"] for b, o in bars]
-            ci = [diffs[b][t][o][m]["ci95"] for b, o in bars]
-            ax.errorbar(x + (i - 0.5) * 0.25, d, yerr=ci, fmt="o", color=colour, capsize=3, ms=4,
-                        label="return" if m == "return" else f"jump-start ({JUMPSTART_S:.0f} s)")
-        ax.bar(x, [-90.0 * diffs[b][t][o]["penalised"]["diff"] for b, o in bars], 0.5, color="#1f77b4", alpha=0.4,
-               label="from penalised steps (−90 × Δ)")
-        ax.bar(x, [110.0 * diffs[b][t][o]["goals"]["diff"] for b, o in bars], 0.5, color="#ff7f0e", alpha=0.6,
-               label="from goals (+110 × Δ)")
-        ax.axhline(0, color="grey", lw=0.7)
-        ax.set_xticks(x, [f"{b.replace('_oracle_w', ' true w')} − {o.replace('_', ' ')}" for b, o in bars],
-                      rotation=45, ha="right", fontsize=7)
-        ax.set_title(f"{t}: SF arm − other arm (95 % Welch)", fontsize=9)
-        for b, o in bars:
-            e = diffs[b][t][o]
-            diff_rows.append([t, b, o] + [v for m in ("return", "jumpstart", "goals", "penalised")
-                                         for v in (e[m]["diff"], e[m]["ci95"])])
-    axes[0, 0].set_ylabel("cumulative reward")
-    axes[1, 0].set_ylabel("difference over a run")
-    axes[0, -1].legend(fontsize=7)
-    axes[1, -1].legend(fontsize=6)
-    write_plot(fig, out / "sfql_robot.png",
-               (out / "sfql_cumulative.csv", ["target", "arm", "time_s", "mean_cumulative_reward"], cum_rows),
-               (out / "sfql_differences.csv", ["target", "base", "other", "return_diff", "return_ci95",
-                                               "jumpstart_diff", "jumpstart_ci95", "goals_diff", "goals_ci95",
-                                               "penalised_diff", "penalised_ci95"], diff_rows))
-    return ["sfql_robot.png", "sfql_cumulative.csv", "sfql_differences.csv"]

@@ -25,7 +25,8 @@ from evobot_sim.robot.world import resolve_layout
 from evobot_sim.runner import Job, run_jobs
 from evobot_sim.studies.robot_config import RobotStudyConfig
 from evobot_sim.studies.robot_exploration import explore_job
-from evobot_sim.studies.robot_study import plan_checks, source_names
+from evobot_sim.studies.study_checks import plan_study_source_check
+from evobot_sim.studies.study_jobs import source_names
 
 __all__ = ["SourceGridConfig", "run_source_grid"]
 
@@ -83,7 +84,7 @@ def run_source_grid(cfg: SourceGridConfig, out_dir, workers: int = 2, progress: 
     explored = run_jobs([Job(_timed_explore, {"cfg": c.to_dict()}, _label(c))
                          for c in cells], out, workers=workers, progress=progress, desc="explorations")
     names_of = [source_names(layout, e["patterns"]) for e in explored]
-    plans = [plan_checks(c, layout, np.asarray(e["weights"]), names) for c, e, names in zip(cells, explored, names_of)]
+    plans = [plan_study_source_check(c, layout, np.asarray(e["weights"]), names) for c, e, names in zip(cells, explored, names_of)]
     flat = run_jobs([j for p in plans if p is not None for j in p.jobs], out, workers=workers, progress=progress,
                     desc="source checks")  # every cell's checks in one pool
     checks, k = [], 0

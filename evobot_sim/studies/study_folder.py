@@ -14,7 +14,9 @@ import numpy as np
 from evobot_sim.errors import InputError
 from evobot_sim.robot.world import resolve_layout
 from evobot_sim.runner import Job, _load, job_key
-from evobot_sim.studies.robot_study import RobotStudyConfig, _explore_job, source_names
+from evobot_sim.studies.robot_config import RobotStudyConfig
+from evobot_sim.studies.robot_exploration import explore_job
+from evobot_sim.studies.study_jobs import source_names
 
 __all__ = ["weights_from_study"]
 
@@ -53,7 +55,7 @@ def weights_from_study(folder) -> tuple[np.ndarray, list[str], dict]:
     except (ValueError, KeyError, TypeError) as exc:
         raise InputError(f"{d / 'summary.json'}: not a robot study summary: {' '.join(str(exc).split())}") from None
     saved = d / "source_weights.npz"
-    path = saved if saved.is_file() else d / "jobs" / f"{job_key(Job(_explore_job, {'cfg': cfg.to_dict()}))}.npz"
+    path = saved if saved.is_file() else d / "jobs" / f"{job_key(Job(explore_job, {'cfg': cfg.to_dict()}))}.npz"
     res = _read(path) if path.is_file() else None
     if res is None or "weights" not in res or "patterns" not in res:
         raise InputError(f"{path}: the source weights of this study are missing or unreadable")

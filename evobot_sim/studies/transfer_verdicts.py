@@ -22,13 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.similarity import cosine_to_rows
-
 from evobot_sim import plots
 from evobot_sim.robot.reward import CLOSE_PENALTY
-from evobot_sim.results import mean_ci95, welch_ci95, write_csv, write_plot
+from evobot_sim.results import Plot, Table, mean_ci95, welch_ci95
 
-__all__ = ["transfer_verdicts"]
+__all__ = ["BASES", "MEASURES", "difference", "run_measure", "transfer_verdicts"]
 
 BASES = ("som_advice", "som_advice_td", "sfql", "sfql_oracle_w", "gpi_advice", "sfql_frozen")  # sfql*, gpi_advice: successor features
 #: per run and target: the return, the goals reached, and the penalised steps (−100: close to an obstacle or held
@@ -38,14 +36,16 @@ MEASURES = ("return", "goals", "penalised")
 _BIN_S = 30.0
 
 
-def _measure(run: dict, measure: str, k: int) -> float:
+def run_measure(run: dict, measure: str, k: int) -> float:
+    """One of :data:`MEASURES` of a run's target ``k``."""
     if measure == "penalised":
         r = np.asarray(run["rewards"][k])
         return float((r == CLOSE_PENALTY).sum())
     return float(run[measure][k])
 
 
-def _diff(a: np.ndarray, b: np.ndarray) -> dict:
+def difference(a: np.ndarray, b: np.ndarray) -> dict:
+    """mean(a) − mean(b) of two arms' per-run values, its 95 % Welch half-width and the verdict."""
     d = float(np.mean(a) - np.mean(b)) if len(a) and len(b) else float("nan")
     hw = welch_ci95(a, b)
     above = bool(np.isfinite(hw) and d - hw > 0)
@@ -61,40 +61,46 @@ def _nearest_source(layout, target: str, names) -> str | None:
     return min(have, key=lambda n: math.dist(goals[n], goals[target]))
 
 
-def transfer_verdicts(cfg, out: Path, layout, names, explored, kb, arms, by) -> dict:
-    """Differences of every base arm against every other, the selection signal; writes transfer.csv, winner_cosine.*."""
-    targets = list(cfg.targets)
-    runs = {a: [by[(a, r)] for r in range(cfg.runs) if (a, r) in by] for a in arms}
+def transfer_verdicts(out: Path, targets, runs: dict, layout, names, node_source, run_s: float,
+                      control_hz: float) -> tuple[dict, list]:
+    """Differences of every base arm against every other, the selection signal; the files in ``out`` that show
+    them (transfer.csv, winner_cosine.*, return_split.*).
+
+    ``runs``: every arm's runs; ``node_source``: each knowledge-base node's most similar source (index into
+    ``names``); ``run_s`` at ``control_hz``: a run's length.
+    """
+    targets = list(targets)
     rows, verdicts = [], {}
     for base in [b for b in BASES if runs.get(b)]:
         verdicts[base] = {}
         for k, t in enumerate(targets):
             v = verdicts[base][t] = {}
-            for other in arms:
+            for other in runs:
                 if other == base or not runs.get(other):
                     continue
                 entry = {}
                 for measure in MEASURES:
-                    a = np.array([_measure(r, measure, k) for r in runs[base]], float)
-                    b = np.array([_measure(r, measure, k) for r in runs[other]], float)
-                    entry[measure] = _diff(a, b)
+                    a = np.array([run_measure(r, measure, k) for r in runs[base]], float)
+                    b = np.array([run_measure(r, measure, k) for r in runs[other]], float)
+                    entry[measure] = difference(a, b)
                     rows.append([base, other, t, measure, entry[measure]["diff"], entry[measure]["ci95"],
                                  entry[measure]["verdict"]])
                 v[other] = entry
-    write_csv(out / "transfer.csv", ["base", "other", "target", "measure", "diff_base_minus_other", "ci95", "verdict"],
-              rows)
-    signal = _selection_signal(cfg, out, layout, names, explored, kb, runs)
+    table = Table(out / "transfer.csv", ["base", "other", "target", "measure", "diff_base_minus_other", "ci95",
+                                         "verdict"], rows)
+    signal, signal_plot = _selection_signal(out, targets, runs, layout, names, node_source, run_s, control_hz)
     answers = _answers(verdicts, targets)
-    _plot_split(out, verdicts, answers)
-    return {"differences": verdicts, "selection": signal, "answers": answers}
+    return ({"differences": verdicts, "selection": signal, "answers": answers},
+            [table, signal_plot, *_plot_split(out, verdicts, answers)])
 
 
-def _plot_split(out: Path, verdicts: dict, answers: dict) -> None:
-    """``return_split.png`` / ``.csv``: SOM advice minus every other arm, the return difference and its two parts."""
+def _plot_split(out: Path, verdicts: dict, answers: dict) -> list[Plot]:
+    """``return_split.png`` / ``.csv``: SOM advice minus every other arm, the return difference and its two parts
+    (none without such a difference)."""
     per_t = answers.get("som_advice", {})
     targets = [t for t in per_t if per_t[t]["gain_over"]]
     if not targets:
-        return
+        return []
     rows = []
     fig, axes = plots.plt.subplots(1, len(targets), figsize=(3.7 * len(targets), 3.6), sharey=True, squeeze=False)
     for ax, t in zip(axes[0], targets):
@@ -114,9 +120,10 @@ def _plot_split(out: Path, verdicts: dict, answers: dict) -> None:
                  for o in others]
     axes[0, 0].set_ylabel("return over a run")
     axes[0, -1].legend(fontsize=7)
-    write_plot(fig, out / "return_split.png",
-               (out / "return_split.csv", ["target", "other", "return_diff", "return_ci95", "from_goals", "goals_diff",
-                                           "goals_ci95", "from_penalties", "penalised_diff", "penalised_ci95"], rows))
+    return [Plot(fig, out / "return_split.png",
+                 (Table(out / "return_split.csv", ["target", "other", "return_diff", "return_ci95", "from_goals",
+                                                   "goals_diff", "goals_ci95", "from_penalties", "penalised_diff",
+                                                   "penalised_ci95"], rows),))]
 
 
 def _answers(verdicts: dict, targets) -> dict:
@@ -145,11 +152,10 @@ def _split(e: dict) -> dict:
             "from_penalties": round(-90.0 * e["penalised"]["diff"], 1)}
 
 
-def _selection_signal(cfg, out: Path, layout, names, explored, kb, runs) -> dict:
-    W = np.asarray(explored["weights"])
-    node_source = cosine_to_rows(W, kb.nodes).argmax(axis=1) if len(W) else np.zeros(0, int)  # (N,) source index
-    targets, n = list(cfg.targets), cfg.steps(cfg.run_s)
-    bins = max(1, int(round(cfg.run_s / _BIN_S)))
+def _selection_signal(out: Path, targets, runs: dict, layout, names, node_source, run_s: float,
+                      control_hz: float) -> tuple[dict, Plot]:
+    n = int(round(run_s * control_hz))  # a run's control steps (RobotStudyConfig.steps)
+    bins = max(1, int(round(run_s / _BIN_S)))
     edges = np.linspace(0, n, bins + 1).astype(int)
     rows, summary = [], {}
     fig, axes = plots.plt.subplots(1, len(targets), figsize=(3.3 * len(targets), 3), squeeze=False, sharey=True)
@@ -165,8 +171,8 @@ def _selection_signal(cfg, out: Path, layout, names, explored, kb, runs) -> dict
                 seg = cos[:, edges[b]:edges[b + 1]]
                 m = float(np.nanmean(seg)) if np.isfinite(seg).any() else float("nan")
                 means.append(m)
-                rows.append([arm, t, (edges[b] + edges[b + 1]) / 2 / cfg.control_hz, m, int(np.isfinite(seg).sum())])
-            axes[0, k].plot((edges[:-1] + edges[1:]) / 2 / cfg.control_hz, means, marker="o", ms=3, label=arm,
+                rows.append([arm, t, (edges[b] + edges[b + 1]) / 2 / control_hz, m, int(np.isfinite(seg).sum())])
+            axes[0, k].plot((edges[:-1] + edges[1:]) / 2 / control_hz, means, marker="o", ms=3, label=arm,
                             color=plots.COLOURS.get(arm))
             entry = {"mean_winner_cosine": _r(np.nanmean(cos)) if np.isfinite(cos).any() else None,
                      "first_bin": _r(means[0]), "last_bin": _r(means[-1])}
@@ -186,9 +192,9 @@ def _selection_signal(cfg, out: Path, layout, names, explored, kb, runs) -> dict
     axes[0, 0].set_ylabel("winner cosine c(w_T, w_s*)")
     if summary:
         axes[0, -1].legend(fontsize=7)
-    write_plot(fig, out / "winner_cosine.png",
-               (out / "winner_cosine.csv", ["arm", "target", "time_s", "mean_winner_cosine", "advised_steps"], rows))
-    return summary
+    return summary, Plot(fig, out / "winner_cosine.png",
+                         (Table(out / "winner_cosine.csv", ["arm", "target", "time_s", "mean_winner_cosine",
+                                                            "advised_steps"], rows),))
 
 
 def _r(x, digits: int = 4):
