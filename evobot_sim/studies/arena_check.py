@@ -38,8 +38,10 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
+from agents.io.atomic import atomic_write_json
 from arena.layout import Layout, available_layouts, load_layout
 
+from evobot_sim.errors import InputError
 from evobot_sim.robot.gating import CLOSE_RANGE_M, safe_mask
 from evobot_sim.robot.world import World, resolve_layout
 
@@ -183,8 +185,6 @@ def close_share(layout: str | Layout, n_poses: int = 20_000, seed: int = 0, clea
             w.close()
     n = len(close)
     if n == 0:
-        from evobot_sim.errors import InputError
-
         raise InputError(f"{L.source}: none of {n_poses} poses is collision-free")
     with np.errstate(invalid="ignore", divide="ignore"):
         grid = np.where(count > 0, n_close / np.maximum(count, 1), np.nan)
@@ -203,9 +203,7 @@ def write_arena_report(checks: list[ArenaCheck], out: str | Path, min_count: int
     Cells with fewer than ``min_count`` collision-free poses (e.g. the slivers along the
     walls) are left blank in the map; the CSV has every cell and a ``plotted`` column.
     """
-    from agents.io.atomic import atomic_write_json
-
-    from evobot_sim import plots
+    from evobot_sim import plots  # matplotlib: when a map is drawn (evobot_sim.commands)
     from evobot_sim.results import write_plot
 
     out = Path(out)

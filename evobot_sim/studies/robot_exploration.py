@@ -17,6 +17,7 @@ from agents.clustering import AdaptiveClustering
 from agents.qlearning.qlambda import make_learner
 
 from evobot_sim.studies.robot_config import SFQL, RobotStudyConfig, make_env
+from evobot_sim.studies.robot_sfql import source_successor_features
 from evobot_sim.studies.transfer_controls import (ExplorationLog, disc_rewards, learn_fqi, own_goal_sources,
                                                   pattern_rewards, unrelated_goals)
 
@@ -116,8 +117,6 @@ def _with_own_goals(out: dict, c: RobotStudyConfig, layout, log, n_actions: int,
 
 def _with_sf(out: dict, c: RobotStudyConfig, layout, patterns, log: ExplorationLog, t0: float) -> dict:
     """``out`` plus the sources' successor features fitted to the log, and the job's wall time."""
-    from evobot_sim.studies.robot_sfql import source_successor_features
-
     out["explore_wall_s"] = time.perf_counter() - t0  # driving, clustering and the sources' learning; not the ψ fit
     if len(patterns):
         out.update(source_successor_features(c, layout, patterns, out["weights"], log.arrays()))

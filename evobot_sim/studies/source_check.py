@@ -45,8 +45,10 @@ from pathlib import Path
 import numpy as np
 
 from agents.exploration.strategies import greedy_actions
+from agents.io.atomic import atomic_write_json
 
 from evobot_sim.errors import InputError
+from evobot_sim.robot.world import resolve_layout
 from evobot_sim.runner import Job, run_jobs
 
 __all__ = [
@@ -93,7 +95,7 @@ def _start_seeds(seed: int, n: int) -> list[int]:
 def _policy_job(task: str, task_index: int, policy: str, weights: list | None, arena, n_starts: int,
                 horizon_steps: int, seed: int, env_kwargs: dict, mask_unsafe: bool = False) -> dict:
     """``n_starts`` episodes of one frozen greedy policy on one task (no learning)."""
-    from evobot_sim.envs.evobot import EvoBotEnv
+    from evobot_sim.envs.evobot import EvoBotEnv  # filterpy/scipy: in the job that drives (evobot_sim.commands)
 
     env = EvoBotEnv(arena=arena, task=task, tasks=(), terminate_on_goal=True,
                     max_episode_steps=horizon_steps, **env_kwargs)
@@ -187,8 +189,6 @@ def plan_source_check(weights, names, arena="evobot", n_starts: int = 20, horizo
     -------
     SourceCheckPlan
     """
-    from evobot_sim.robot.world import resolve_layout
-
     env_kwargs = dict(env_kwargs or {})
     W = np.asarray(weights, dtype=float)
     names = [str(n) for n in names]
@@ -336,9 +336,7 @@ def weights_from_file(path) -> tuple[np.ndarray, list[str], str | None]:
 def write_source_report(result: dict, out) -> list[Path]:
     """``source_check.png`` (reach rates, Wilson 95 %), ``source_check.csv`` (what it plots),
     ``source_check_episodes.csv`` and ``source_check.json``."""
-    from agents.io.atomic import atomic_write_json
-
-    from evobot_sim import plots
+    from evobot_sim import plots  # matplotlib: when the figure is drawn (evobot_sim.commands)
     from evobot_sim.results import write_plot
 
     out = Path(out)
