@@ -17,7 +17,7 @@ import numpy as np
 from evobot_sim import plots
 from evobot_sim.results import Plot, Table
 from evobot_sim.studies.robot_config import SFQL
-from evobot_sim.studies.transfer_verdicts import difference, run_measure
+from evobot_sim.studies.transfer_verdicts import difference, transfer_measure
 
 __all__ = ["JUMPSTART_S", "jumpstart", "sfql_figure", "sfql_verdicts"]
 
@@ -42,7 +42,7 @@ def sfql_verdicts(out: Path, targets, runs: dict, explored: dict, run_s: float, 
             for other in [a for a in runs if a != base and runs.get(a)]:
                 e = diffs[base][t][other] = {}
                 for m in ("return", "goals", "penalised", "jumpstart"):
-                    x, y = (np.array([jumpstart(r, k, control_hz) if m == "jumpstart" else run_measure(r, m, k)
+                    x, y = (np.array([jumpstart(r, k, control_hz) if m == "jumpstart" else transfer_measure(r, m, k)
                                       for r in runs[a]], float) for a in (base, other))
                     e[m] = difference(x, y)
                     rows.append([base, other, t, m, e[m]["diff"], e[m]["ci95"], e[m]["verdict"]])

@@ -26,7 +26,7 @@ from evobot_sim import plots
 from evobot_sim.robot.reward import CLOSE_PENALTY
 from evobot_sim.results import Plot, Table, mean_ci95, welch_ci95
 
-__all__ = ["BASES", "MEASURES", "difference", "run_measure", "transfer_verdicts"]
+__all__ = ["BASES", "MEASURES", "difference", "transfer_measure", "transfer_verdicts"]
 
 BASES = ("som_advice", "som_advice_td", "sfql", "sfql_oracle_w", "gpi_advice", "sfql_frozen")  # sfql*, gpi_advice: successor features
 #: per run and target: the return, the goals reached, and the penalised steps (−100: close to an obstacle or held
@@ -36,7 +36,7 @@ MEASURES = ("return", "goals", "penalised")
 _BIN_S = 30.0
 
 
-def run_measure(run: dict, measure: str, k: int) -> float:
+def transfer_measure(run: dict, measure: str, k: int) -> float:
     """One of :data:`MEASURES` of a run's target ``k``."""
     if measure == "penalised":
         r = np.asarray(run["rewards"][k])
@@ -80,8 +80,8 @@ def transfer_verdicts(out: Path, targets, runs: dict, layout, names, node_source
                     continue
                 entry = {}
                 for measure in MEASURES:
-                    a = np.array([run_measure(r, measure, k) for r in runs[base]], float)
-                    b = np.array([run_measure(r, measure, k) for r in runs[other]], float)
+                    a = np.array([transfer_measure(r, measure, k) for r in runs[base]], float)
+                    b = np.array([transfer_measure(r, measure, k) for r in runs[other]], float)
                     entry[measure] = difference(a, b)
                     rows.append([base, other, t, measure, entry[measure]["diff"], entry[measure]["ci95"],
                                  entry[measure]["verdict"]])
