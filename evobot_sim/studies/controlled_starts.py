@@ -30,10 +30,12 @@ This is a deviation from the paper's protocol, documented in ``docs/results_robo
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from evobot_sim.errors import InputError
-from evobot_sim.results import mean_ci95, write_csv
+from evobot_sim.results import Table, mean_ci95
 from evobot_sim.robot.planner import GoalField, OccupancyGrid
 
 __all__ = ["STARTS_MEASURES", "ControlledStarts", "episode_cap", "episode_measures", "record_starts", "starts_for",
@@ -119,15 +121,15 @@ def starts_measure(run: dict, measure: str, k: int) -> float:
     return float(np.asarray(run[measure])[k])
 
 
-def starts_table(cfg, out, arms, by) -> dict:
-    """Per target and arm: goals per run, :data:`STARTS_MEASURES` and the mean start distance (mean, 95 % CI over
-    runs); writes ``controlled_starts.csv``.  ``by``: {(arm, run): the target job's result}."""
+def starts_table(out, targets, runs: dict) -> tuple[dict, Table]:
+    """Per target and arm (``runs``: each arm's target-job results): goals per run, :data:`STARTS_MEASURES` and the
+    mean start distance (mean, 95 % CI over runs); ``controlled_starts.csv``."""
     table, rows = {}, []
     keys = ("goals", *STARTS_MEASURES, "start_distance_m")
-    for k, t in enumerate(cfg.targets):
+    for k, t in enumerate(targets):
         table[t] = {}
-        for a in arms:
-            res = [by[(a, r)] for r in range(cfg.runs) if (a, r) in by and "reach_share" in by[(a, r)]]
+        for a, mine in runs.items():
+            res = [r for r in mine if "reach_share" in r]
             if not res:
                 continue
             e = table[t][a] = {"runs": len(res)}
@@ -135,6 +137,5 @@ def starts_table(cfg, out, arms, by) -> dict:
                 mu, hw = mean_ci95(np.array([float(np.asarray(r[m])[k]) for r in res]))
                 e[m] = [round(mu, 3), round(hw, 3) if np.isfinite(hw) else None]
             rows.append([a, t, len(res), *(v for m in keys for v in e[m])])
-    write_csv(out / "controlled_starts.csv", ["arm", "target", "runs",
-                                              *(f"{m}{s}" for m in keys for s in ("", "_ci95"))], rows)
-    return table
+    return table, Table(Path(out) / "controlled_starts.csv",
+                        ["arm", "target", "runs", *(f"{m}{s}" for m in keys for s in ("", "_ci95"))], rows)
