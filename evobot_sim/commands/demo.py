@@ -12,8 +12,9 @@ folder gets the clusters map, the knowledge-base map, returns per target × stra
 fitted Q iteration on tile coding with the gating pattern, ``tiles_gate``), each with the
 arms that tell goal transfer from generic skills: SOM advice, ε-greedy, greedy (ε = 0) and advice
 from a knowledge base of unrelated goals; ``working`` adds the positive control ``own_goal_source``
-(advice from a source fitted for the target's own goal), and the report says first whether the protocol
-can see its gain.  ``--strategies`` adds the other controls (every
+(advice from a source fitted for the target's own goal) and runs its targets under the "starts"
+protocol (episodes from 0.2–0.6 m of path to the goal, timed out after 30 s), and the report says
+first whether the protocol can see its gain.  ``--strategies`` adds the other controls (every
 fixed source, TD-selected advice, ...); ``--representation`` / ``--source-learner`` run one
 configuration instead.
 ``study`` defaults to the paper's scale (1 h, 10 runs, default physics) and configuration;
@@ -31,7 +32,10 @@ estimate, the gating respected; its own reach rate from the same starts in ``pla
 Every arm's gain over ε-greedy is printed beside its minimum detectable difference (95 %
 level, 80 % power; ``power.csv``).  ``--protocol eval`` adds greedy evaluation episodes of the
 learner's weights at fixed points of each run from fixed starts (goals reached, time to the
-goal; ``evaluation.csv``); the learning runs are the paper protocol's, unchanged.
+goal; ``evaluation.csv``); the learning runs are the paper protocol's, unchanged.  ``--protocol starts``
+starts every target episode at a controlled path length from the goal and times it out
+(``--start-min-m``, ``--start-max-m``, ``--episode-s``; goals, reach share and time to the goal in
+``controlled_starts.csv``): the protocol in which both positive controls are seen.
 The paper's 2D simulation study is ``evobot-sim paper2d``.
 """
 
