@@ -68,18 +68,16 @@ import numpy as np
 from tqdm import tqdm
 
 from agents.som.growth_analysis import de_a_max_dN, e_a_max, square_growth  # noqa: F401  (re-exported)
-from agents.som import coef_kernel
 from agents.som.engine_coef import CoefEngine
 from agents.som.config import ENGINES, GSOMConfig, TrainLog
 from agents.som.grid import grow_square_rows  # noqa: F401  (re-exported)
-from agents.som.engine_span import SpanEngine, gaussian_profile
+from agents.som.engine_span import gaussian_profile
+from agents.som.engine_steps import ENGINE_STEPS
 from agents.similarity import cosine_to_rows, row_norms
 
 __all__ = ["GSOMConfig", "TrainLog", "GSOM", "ENGINES", "grow_square_rows", "e_a_max", "de_a_max_dN", "square_growth"]
 
 _TINY = 1e-300
-_REFRESH = 128  # exact norm refresh every this many updates (coef engine: at least every M)
-_BLOCK = 32  # coefficient basis = the next _BLOCK draws when the input set is large
 
 
 class GSOM:
@@ -304,7 +302,7 @@ class GSOM:
         if not np.isfinite(xn2).all():
             raise ValueError("inputs are too large: |x|² overflows")
         self._materialise()
-        steps = _ENGINE_STEPS[engine](self, X, xn2)  # the engine: how lines 3 and 6-12 are carried out
+        steps = ENGINE_STEPS[engine](self, X, xn2)  # the engine: how lines 3 and 6-12 are carried out
         self._e = np.zeros(self.n_nodes)  # e: zero vector of length N (Algorithm 1 inputs)
         log = {k: [] for k in ("n", "E", "d", "grew", "cap")}
         N0, E_prev = self.n_nodes, 0.0
@@ -333,79 +331,3 @@ class GSOM:
         return TrainLog(cfg.schedule, N0, engine, np.array(log["n"], dtype=np.int64), np.array(log["E"]),
                         np.array(log["d"]), np.array(log["grew"], dtype=bool), np.array(log["cap"], dtype=bool),
                         time.perf_counter() - t_start)
-
-
-# ---------------------------------------------------------------------- the engines behind one call
-class _DirectSteps:
-    """Lines 3, 6-12 on the node weights themselves (w_j -= κ·h_j·(w_j - x) in place)."""
-
-    def __init__(self, som: GSOM, X: np.ndarray, xn2: np.ndarray):
-        self.som, self.X, self.xn2, self.since = som, X, xn2, 0
-
-    def run(self, picks: np.ndarray, start: int, count: int, sigma: float, kappa: float) -> None:
-        som = self.som
-        R, T = som._tables(sigma, kappa)
-        for m in picks[start: start + count].tolist():
-            som._present(self.X[m], self.xn2[m], R, T)
-            self.tick()
-
-    def tick(self) -> None:
-        """Count one update; refresh the node norms exactly every _REFRESH (coef: at least every M)."""
-        self.since += 1
-        coef = self.som._coef
-        if self.since >= (_REFRESH if coef is None else max(_REFRESH, coef.X.shape[0])):
-            self.som._refresh_norms()
-            self.since = 0
-
-
-class _CoefSteps(_DirectSteps):
-    """Lines 3, 6-12 in coefficient space over a basis of inputs (:mod:`agents.som.engine_coef`); compiled: "coef_compiled"."""
-
-    def __init__(self, som: GSOM, X: np.ndarray, xn2: np.ndarray, compiled: bool = False):
-        super().__init__(som, X, xn2)
-        M, D = X.shape
-        self.col, self.kernel, self.compiled = np.full(M, -1, dtype=np.int64), coef_kernel.enabled(), compiled
-        if M <= D // 2:
-            self.start_basis(np.arange(M))  # basis = all inputs; else blocks of upcoming draws
-
-    def start_basis(self, idx: np.ndarray) -> None:
-        """Coefficient space spanned by the inputs X[idx]."""
-        som, X = self.som, self.X
-        som._materialise()
-        self.col.fill(-1)
-        u = np.unique(idx)
-        self.col[u] = np.arange(u.size)
-        som._coef = CoefEngine(som._W, X[u], np.einsum("ik,jk->ij", X[u], X[u]))
-
-    def run(self, picks: np.ndarray, start: int, count: int, sigma: float, kappa: float) -> None:
-        som, col = self.som, self.col
-        if self.compiled and (col >= 0).all():
-            R, A, B = som._window(sigma, kappa)
-            return coef_kernel.run_pass(self, picks[start: start + count], R, A, B, max(_REFRESH, som._coef.X.shape[0]))
-        if self.kernel:
-            R, A, B = som._window(sigma, kappa)  # a = κh and 1-a; the kernel forms the other factors
-        else:
-            R, T = som._tables(sigma, kappa)
-        for pos, m in enumerate(picks[start: start + count].tolist(), start):
-            if col[m] < 0:
-                self.start_basis(picks[pos: pos + _BLOCK])
-            if self.kernel:
-                coef_kernel.present(som, som._coef, int(col[m]), R, A, B)
-            else:
-                som._coef.present(int(col[m]), R, T, som._step, som._dots)
-            self.tick()
-
-
-class _SpanSteps:
-    """Lines 3, 6-12 inside the span of the inputs (:mod:`agents.som.engine_span`)."""
-
-    def __init__(self, som: GSOM, X: np.ndarray, xn2: np.ndarray):
-        self.som = som
-        som._span = SpanEngine(som._W, X, som.config.h_cutoff)
-
-    def run(self, picks: np.ndarray, start: int, count: int, sigma: float, kappa: float) -> None:
-        som = self.som
-        som._span.run(picks[start: start + count].tolist(), sigma, kappa, som._e, som.rng)
-
-
-_ENGINE_STEPS = {"direct": _DirectSteps, "coef": _CoefSteps, "span": _SpanSteps, "coef_compiled": lambda *a: _CoefSteps(*a, compiled=True)}
