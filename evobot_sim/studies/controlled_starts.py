@@ -76,12 +76,13 @@ class ControlledStarts:
                          f"from the goal at {tuple(self.goal.center)} in {self.max_tries} draws")
 
 
-def starts_for(c, env, target: str, k: int, run: int) -> ControlledStarts | None:
-    """The starts of target ``k`` of run ``run`` under the study config ``c`` (None unless ``c.protocol == "starts"``)."""
+def starts_for(c, env, target: str, k: int, run: int, field: GoalField | None = None) -> ControlledStarts | None:
+    """The starts of target ``k`` of run ``run`` under the study config ``c`` (None unless ``c.protocol == "starts"``);
+    ``field``: a :class:`GoalField` to the target's goal already built on the default grid (the planner's)."""
     if c.protocol != "starts":
         return None
     return ControlledStarts(env.world, env.layout.goal(target), c.start_min_m, c.start_max_m,
-                            np.random.default_rng(starts_seed(c.seed, k, run)))
+                            np.random.default_rng(starts_seed(c.seed, k, run)), field=field)
 
 
 def episode_cap(c, n: int) -> int:

@@ -113,13 +113,15 @@ def target_job(cfg: dict, strategy: str, run: int, kb_path: str, kb_sha: str, so
         learner = make_learner(1, 1, env.action_space.n, env.feature_spec.n_features, qcfg, rng)
         if own is not None:
             kb = own[target]
-        starts = starts_for(c, env, target, k, run)  # None but under "starts"
+        planner = (Planner.for_task(env.layout, target, model=env.world.model, control_hz=c.control_hz)
+                   if strategy == "planner_advice" else None)
+        # None but under "starts"; the planner's field to the same goal measures the starts' path lengths too
+        starts = starts_for(c, env, target, k, run, field=None if planner is None else planner.field)
         task = _RobotTask(env, int(rng.integers(2**31)), starts)
         if strategy == "som_advice_td":
             explore = TDSelectedAdvice(kb, c.epsilon, gamma=c.qlambda.gamma)
-        elif strategy == "planner_advice":
-            explore = PlannerAdvice(Planner.for_task(env.layout, target, control_hz=c.control_hz), c.epsilon,
-                                    info=lambda t=task: t.info)
+        elif planner is not None:
+            explore = PlannerAdvice(planner, c.epsilon, info=lambda t=task: t.info)
         elif strategy in ADVISED:
             explore = SOMAdvice(kb, c.epsilon, winner=c.winner)
         else:
