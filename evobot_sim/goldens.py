@@ -16,10 +16,20 @@ import io
 import math
 import sys
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 from typing import Callable
 
 from agents.io.atomic import atomic_write_text
+from agents.som.knowledge_base import KnowledgeBase
+
+from evobot_sim.fourroom.study import golden_config, run_arm
+from evobot_sim.paper2d import ppr, sfql_ppr, storage
+from evobot_sim.paper2d import study as paper2d
+from evobot_sim.paper2d.config import Paper2DConfig
+from evobot_sim.runner import Job, _save, run_jobs
+from evobot_sim.studies import robot_exploration, target_runs
+from evobot_sim.studies.robot_config import RobotStudyConfig
 
 __all__ = ["GOLDENS", "GOLDEN_STUDY", "REL_TOL", "ABS_TOL", "compute", "compare", "regenerate", "default_dir"]
 
@@ -29,8 +39,6 @@ FLOAT_COLUMNS = ("return", "evaluation")
 
 
 def _study():
-    from evobot_sim.paper2d.config import Paper2DConfig
-
     return Paper2DConfig(runs=2, runs_per_job=2, episodes=4, max_steps=150, eval_starts=10, eval_horizon=30,
                          order="paper", epsilon=0.3)
 
@@ -44,11 +52,9 @@ def _f(x) -> str:
 
 def sequence_curves() -> tuple[list[str], list[list]]:
     """The 2D study (both strategies, 5 tasks in paper order, 2 runs x 4 episodes)."""
-    from evobot_sim.paper2d.study import discover_tasks, sequence_jobs
-
-    patterns, names = discover_tasks(GOLDEN_STUDY)
+    patterns, names = paper2d.discover_tasks(GOLDEN_STUDY)
     rows = []
-    for job in sequence_jobs(GOLDEN_STUDY, patterns):  # one job per strategy (runs_per_job = runs)
+    for job in paper2d.sequence_jobs(GOLDEN_STUDY, patterns):  # one job per strategy (runs_per_job = runs)
         s, m = job.kwargs["strategy"], job.fn(**job.kwargs)
         for k, task in enumerate(names):
             for r in range(GOLDEN_STUDY.runs):
@@ -64,15 +70,11 @@ def ppr_curves(engine: str = "numpy") -> tuple[list[str], list[list]]:
     ``engine`` selects the learning loop (the golden is the reference's;
     ``tests/test_paper2d_kernel.py`` recomputes it with ``engine="numba"``).
     """
-    from dataclasses import replace
-
-    from evobot_sim.paper2d.ppr import PPRConfig, _sources_job, _target_job
-
-    p = PPRConfig(study=replace(GOLDEN_STUDY, engine=engine), source_episodes=4)
-    lib = _sources_job(p.to_dict())["weights"].tolist()
+    p = ppr.PPRConfig(study=replace(GOLDEN_STUDY, engine=engine), source_episodes=4)
+    lib = ppr._sources_job(p.to_dict())["weights"].tolist()
     rows = []
     for s in p.strategies:
-        res = _target_job(p.to_dict(), lib, s)
+        res = ppr._target_job(p.to_dict(), lib, s)
         for r in range(GOLDEN_STUDY.runs):
             for e in range(GOLDEN_STUDY.episodes):
                 rows.append([s, r, e + 1, int(res["steps"][r, e]), _f(res["evaluation"][r, e])])
@@ -88,27 +90,20 @@ def sfql_curves(engine: str = "numpy") -> tuple[list[str], list[list]]:
     ``sfql_oracle_w``.  ``engine`` selects the learning loop (the golden is the reference's;
     ``tests/test_sfql_kernel.py`` recomputes it with ``engine="numba"``).
     """
-    from dataclasses import replace
-
-    from evobot_sim.paper2d.ppr import PPR_SF_STRATEGIES, PPRConfig
-    from evobot_sim.paper2d.ppr import REGISTRY as PPR_REGISTRY
-    from evobot_sim.paper2d.sfql_ppr import sources_job, target_job
-    from evobot_sim.paper2d.study import _sequence_job, discover_tasks
-
     c = replace(GOLDEN_STUDY, engine=engine)
-    patterns, names = discover_tasks(c)
+    patterns, names = paper2d.discover_tasks(c)
     rows = []
-    m = _sequence_job(c.to_dict(), [list(p) for p in patterns], "sfql", c.epsilon,
+    m = paper2d._sequence_job(c.to_dict(), [list(p) for p in patterns], "sfql", c.epsilon,
                       list(range(c.runs)))
     for k, task in enumerate(names):
         for r in range(c.runs):
             for e in range(c.episodes):
                 rows.append(["sequence", "sfql", task, r, e + 1, int(m["steps"][k, r, e]), _f(m["returns"][k, r, e]),
                              _f(m["evaluation"][k, r, e])])
-    p = PPRConfig(study=c, source_episodes=4, strategies=PPR_SF_STRATEGIES)
-    src = sources_job(p.to_dict())
+    p = ppr.PPRConfig(study=c, source_episodes=4, strategies=ppr.PPR_SF_STRATEGIES)
+    src = sfql_ppr.sources_job(p.to_dict())
     for s in ("sfql", "sfql_oracle_w"):
-        res = target_job(p.to_dict(), src["theta"].tolist(), src["w"].tolist(), s, PPR_REGISTRY.seed_id(s))
+        res = sfql_ppr.target_job(p.to_dict(), src["theta"].tolist(), src["w"].tolist(), s, ppr.REGISTRY.seed_id(s))
         for r in range(c.runs):
             for e in range(c.episodes):
                 rows.append(["library", s, p.target, r, e + 1, int(res["steps"][r, e]), _f(res["returns"][r, e]),
@@ -118,8 +113,6 @@ def sfql_curves(engine: str = "numpy") -> tuple[list[str], list[list]]:
 
 def fourroom_rewards() -> tuple[list[str], list[list]]:
     """The four-room study (Barreto et al.'s world) at a tiny seeded scale: reward per task of every arm."""
-    from evobot_sim.fourroom.study import golden_config, run_arm
-
     cfg = golden_config()
     rows = []
     for arm in cfg["arms"]:
@@ -132,17 +125,14 @@ def fourroom_rewards() -> tuple[list[str], list[list]]:
 
 def scaling_nodes() -> tuple[list[str], list[list]]:
     """Figure 6's pipeline at 6 tasks: node count after each task is added (integers)."""
-    from evobot_sim.runner import _save
-    from evobot_sim.paper2d.storage import ScalingConfig, _kb_job, _learn_job
-
-    c = ScalingConfig(n_tasks=6, steps=400, thresholds=(0.3, 0.5))
-    W = _learn_job(c.to_dict(), [0, c.n_tasks])
+    c = storage.ScalingConfig(n_tasks=6, steps=400, thresholds=(0.3, 0.5))
+    W = storage._learn_job(c.to_dict(), [0, c.n_tasks])
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         f = Path(tmp) / "w.npz"
         _save(f, W)
         for g in c.thresholds:
-            res = _kb_job(c.to_dict(), g, [str(f)], ["golden"])
+            res = storage._kb_job(c.to_dict(), g, [str(f)], ["golden"])
             rows += [[g, int(t), int(n)] for t, n in zip(res["n_tasks"], res["n_nodes"])]
     return ["G_T", "tasks", "nodes"], rows
 
@@ -151,23 +141,15 @@ def robot_returns() -> tuple[list[str], list[list]]:
     """The robot study's pipeline at a tiny scale: 200 s of exploration, the knowledge base,
     then T1 for 20 s per strategy.  Returns are sums of rewards in {+100, -100, -10}; the
     trajectory is PyBullet's, deterministic for a given pybullet build in DIRECT mode."""
-    from dataclasses import replace
-
-    from agents.som.knowledge_base import KnowledgeBase
-
-    from evobot_sim.studies.robot_config import RobotStudyConfig
-    from evobot_sim.studies.robot_exploration import explore_job as _explore_job
-    from evobot_sim.studies.target_runs import target_job as _target_job
-
     c = replace(RobotStudyConfig(), explore_s=200.0, runs=1, run_s=20.0, physics="fast", targets=("T1",))
-    ex = _explore_job(c.to_dict())
+    ex = robot_exploration.explore_job(c.to_dict())
     rows = [["explore", 0, "+".join(map(str, p.astype(int))), float(len(ex["seen_at"])), 0] for p in ex["patterns"]]
     with tempfile.TemporaryDirectory() as tmp:
         kb = KnowledgeBase(5, ex["weights"].shape[1] // 5, None, c.gsom, seed=c.seed)
         kb.build(ex["weights"])
         kb.save(Path(tmp) / "kb.npz")
         for s in c.strategies:
-            res = _target_job(c.to_dict(), s, 0, str(Path(tmp) / "kb.npz"), "golden")
+            res = target_runs.target_job(c.to_dict(), s, 0, str(Path(tmp) / "kb.npz"), "golden")
             rows.append([s, 0, "T1", float(res["return"][0]), int(res["goals"][0])])
     return ["strategy", "run", "task", "return", "goals"], rows
 
@@ -205,8 +187,6 @@ def compute(name: str) -> tuple[list[str], list[list[str]]]:
     Like every study job it runs in a single-threaded-BLAS worker (see
     :mod:`evobot_sim.runner`), so the numbers do not depend on this process.
     """
-    from evobot_sim.runner import Job, run_jobs
-
     res = run_jobs([Job(_golden_job, {"name": name}, name)], None, workers=1, progress=False)[0]
     return res["header"], res["rows"]
 

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.io.atomic import atomic_write_json, atomic_write_text
+from agents.io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
 
-__all__ = ["Plot", "Table", "mean_ci95", "paired_auc", "welch_ci95", "welch_half_width", "t95", "versions", "write_csv",
+__all__ = ["Blob", "Json", "Plot", "Table", "mean_ci95", "paired_auc", "welch_ci95", "welch_half_width", "t95", "versions", "write_csv",
            "write_figure", "write_files", "write_plot", "write_summary"]
 
 # two-sided 95% Student-t critical values for n-1 degrees of freedom (n = 2..30), else normal
@@ -122,14 +122,40 @@ class Plot:
     tables: tuple = ()
 
 
-def write_files(files) -> None:
-    """A report's files in order: a :class:`Plot` as its PNG, then its CSVs (:func:`write_plot`); a :class:`Table`
-    as a CSV."""
+@dataclass(frozen=True)
+class Json:
+    """A JSON document to write (:func:`write_files`), e.g. a check's result."""
+
+    path: Path
+    data: dict
+
+
+@dataclass(frozen=True)
+class Blob:
+    """Bytes to write as they are (:func:`write_files`): a video, a PNG frame."""
+
+    path: Path
+    data: bytes
+
+
+def write_files(files) -> list[Path]:
+    """A report's files in order, each atomically and into its folder (made if missing): a :class:`Plot` as its
+    PNG, then its CSVs (:func:`write_plot`); a :class:`Table` as a CSV; a :class:`Json`; a :class:`Blob`.  Returns
+    every path written."""
+    paths = []
     for f in files:
+        for p in ([f.png, *(t.path for t in f.tables)] if isinstance(f, Plot) else [f.path]):
+            Path(p).parent.mkdir(parents=True, exist_ok=True)
+            paths.append(Path(p))
         if isinstance(f, Plot):
             write_plot(f.fig, f.png, *((t.path, t.header, t.rows) for t in f.tables))
-        else:
+        elif isinstance(f, Table):
             write_csv(f.path, f.header, f.rows)
+        elif isinstance(f, Json):
+            atomic_write_json(f.path, f.data)
+        else:
+            atomic_write_bytes(f.path, f.data)
+    return paths
 
 
 def write_csv(path: Path, header: list[str], rows) -> None:

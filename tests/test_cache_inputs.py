@@ -123,4 +123,5 @@ def test_an_edited_arena_or_knowledge_base_recomputes_the_study_jobs_that_read_i
     kb.save(kb_in)
     run_robot_study(cfg, out2, workers=1, progress=False, kb_in=kb_in)
     new = _keys(out2) - before
-    assert len(new) == len(cfg.strategies) * cfg.runs, "only the target runs (one job per strategy x run) read the KB"
+    # only the target runs (one job per strategy x run) and the replay (its frames show the map) read the KB
+    assert len(new) == len(cfg.strategies) * cfg.runs + 1

@@ -1,7 +1,7 @@
 """Save and load a set of successor features (:class:`agents.sf.successor_features.SuccessorFeatures`).
 
 File format (``.npz``, version :data:`~agents.sf.successor_features.SF_FORMAT_VERSION`, written
-atomically through :func:`agents.io.atomic.atomic_open`, read with ``allow_pickle=False``),
+atomically through :func:`agents.io.atomic.atomic_write_bytes`, read with ``allow_pickle=False``),
 the knowledge base's conventions (:mod:`agents.som.knowledge_base`):
 
 ====================  ==========================================================
@@ -21,17 +21,18 @@ message names the file and the problem.
 
 from __future__ import annotations
 
+import io
 import json
 import os
 from pathlib import Path
 
 import numpy as np
 
-from agents.io.atomic import atomic_open
+from agents.io.atomic import atomic_write_bytes
 from agents.io.npz import read_npz
 from agents.sf.successor_features import SF_FORMAT_VERSION, SuccessorFeatures
 
-__all__ = ["save_successor_features", "load_successor_features", "SuccessorFeaturesError"]
+__all__ = ["save_successor_features", "sf_file_bytes", "load_successor_features", "SuccessorFeaturesError"]
 
 
 class SuccessorFeaturesError(ValueError):
@@ -40,6 +41,11 @@ class SuccessorFeaturesError(ValueError):
 
 def save_successor_features(sf: SuccessorFeatures, path: str | os.PathLike) -> None:
     """Write ``sf`` as a versioned ``.npz`` atomically (a failed save leaves the old file intact)."""
+    atomic_write_bytes(path, sf_file_bytes(sf, path))
+
+
+def sf_file_bytes(sf: SuccessorFeatures, path: str | os.PathLike = "successor features") -> bytes:
+    """The file :func:`save_successor_features` writes, as bytes (refused, naming ``path``, if ``sf`` is unusable)."""
     why = sf.problem()
     if why:
         raise ValueError(f"{path}: refusing to save: {why}")
@@ -47,8 +53,9 @@ def save_successor_features(sf: SuccessorFeatures, path: str | os.PathLike) -> N
               "terminal_feature": np.asarray(sf.terminal_feature, np.int64), "names": np.str_(json.dumps(list(sf.names))),
               "feature_names": np.str_(json.dumps(list(sf.feature_names))), "fingerprint": np.str_(sf.fingerprint),
               "gamma": np.float64(sf.gamma)}
-    with atomic_open(path, "wb") as fh:
-        np.savez(fh, **arrays)
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
 
 
 _SF_KEYS = ("format_version", "theta", "w", "terminal_feature", "names", "feature_names", "fingerprint", "gamma")

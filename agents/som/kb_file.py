@@ -1,7 +1,7 @@
 """The knowledge base's file: a versioned ``.npz``, written atomically, validated field by field on load.
 
 File format (``.npz``, version :data:`FORMAT_VERSION`; written atomically through
-:func:`agents.io.atomic.atomic_open`, read with ``allow_pickle=False``):
+:func:`agents.io.atomic.atomic_write_bytes`, read with ``allow_pickle=False``):
 
 ================  ==========================================================
 ``format_version``  int, :data:`FORMAT_VERSION`
@@ -47,20 +47,21 @@ or seed.  It also removes stale temporary files of that path left by killed writ
 
 from __future__ import annotations
 
+import io
 import os
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
-from agents.io.atomic import atomic_open
+from agents.io.atomic import atomic_write_bytes
 from agents.io.npz import one_line, read_npz
 from agents.som.config import GSOMConfig
 from agents.som.retention import RetentionRecord
 from agents.som.retentive import GrowthRule
 
-__all__ = ["FORMAT_VERSION", "READABLE_VERSIONS", "KBFields", "KnowledgeBaseError", "norms_finite", "read_kb_file",
-           "write_kb_file"]
+__all__ = ["FORMAT_VERSION", "READABLE_VERSIONS", "KBFields", "KnowledgeBaseError", "kb_file_bytes", "norms_finite",
+           "read_kb_file", "write_kb_file"]
 
 FORMAT_VERSION = 2
 READABLE_VERSIONS = (1, 2)
@@ -99,6 +100,11 @@ def norms_finite(X: np.ndarray) -> bool:
 
 def write_kb_file(path: str | os.PathLike, kb) -> None:
     """Write ``kb`` (a :class:`~agents.som.knowledge_base.KnowledgeBase`) atomically: a failed write leaves the old file."""
+    atomic_write_bytes(path, kb_file_bytes(kb))
+
+
+def kb_file_bytes(kb) -> bytes:
+    """The file :func:`write_kb_file` writes, as bytes."""
     arrays = {
         "format_version": np.int64(FORMAT_VERSION), "nodes": np.asarray(kb._nodes, dtype=np.float64),
         "side": np.int64(kb.side), "errors": kb.errors, "config": np.str_(kb.config.to_json()),
@@ -109,8 +115,9 @@ def write_kb_file(path: str | os.PathLike, kb) -> None:
     }
     if kb.retention is not None:  # a KB loaded from a format-1 file has none: the keys are left out
         arrays.update(archive=kb.retention.archive, retention=kb.retention.matrix)
-    with atomic_open(path, "wb") as fh:
-        np.savez(fh, **arrays)
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
 
 
 def read_kb_file(path: str | os.PathLike, fingerprint: str | None = None) -> KBFields:

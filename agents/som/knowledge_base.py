@@ -35,7 +35,8 @@ import numpy as np
 from agents.io.npz import file_problem, one_line
 from agents.similarity import cosine_to_rows, row_norms
 from agents.som.gsom import GSOM, GSOMConfig, TrainLog
-from agents.som.kb_file import FORMAT_VERSION, KnowledgeBaseError, norms_finite, read_kb_file, write_kb_file
+from agents.som.kb_file import (FORMAT_VERSION, KnowledgeBaseError, kb_file_bytes, norms_finite, read_kb_file,
+                               write_kb_file)
 from agents.som.retentive import GrowthRule, repair, vigilance_add
 from agents.som.retention import RetentionRecord
 
@@ -250,6 +251,10 @@ class KnowledgeBase:
     def save(self, path: str | os.PathLike) -> None:
         """Write the versioned ``.npz`` atomically (a failed save leaves the old file intact)."""
         write_kb_file(path, self)
+
+    def to_bytes(self) -> bytes:
+        """The file :meth:`save` writes, as bytes (to write with other files, or to hash)."""
+        return kb_file_bytes(self)
 
     @classmethod
     def load(cls, path: str | os.PathLike, fingerprint: str | None = None) -> "KnowledgeBase":

@@ -7,6 +7,9 @@ know nothing of the robot: the numbers here (arena size, bins, tiles) are the ro
 The **gate block** (a deviation beyond the paper; ``n_gate = 0`` in the paper's spec) is a one-hot of
 the safe-action gating pattern of the state, which of the 3 IR sensors reads "close" (2³ = 8
 patterns, index ``4·L + 2·C + R``; :func:`gate_pattern`).
+
+A saved knowledge base fits the robot's features only if its file's feature fingerprint and
+shape are those of the representation asked for (:func:`load_robot_kb`).
 """
 
 from __future__ import annotations
@@ -17,9 +20,12 @@ from typing import Sequence
 import numpy as np
 
 from agents.features import Dimension, FeatureSpec
+from agents.som.knowledge_base import KnowledgeBase, KnowledgeBaseError
 
-__all__ = ["N_GATE_PATTERNS", "ROBOT_REPRESENTATIONS", "gate_pattern", "paper_robot_spec", "robot_spec",
-           "robot_tabular_spec", "robot_tiles_spec"]
+from evobot_sim.robot.drive import N_ACTIONS
+
+__all__ = ["N_GATE_PATTERNS", "ROBOT_REPRESENTATIONS", "gate_pattern", "load_robot_kb", "paper_robot_spec",
+           "robot_spec", "robot_tabular_spec", "robot_tiles_spec"]
 
 #: the robot study's representations: the paper's separate bins, tile coding, tabular (+ the gate block)
 ROBOT_REPRESENTATIONS = ("bins", "tiles", "tabular", "bins_gate", "tiles_gate")
@@ -98,3 +104,20 @@ def robot_spec(representation: str = "bins", size: float = 1.8, n_env: int = 3) 
     if representation == "tabular":
         return robot_tabular_spec(size=size)
     raise ValueError(f"representation must be one of {ROBOT_REPRESENTATIONS}, got {representation!r}")
+
+
+def load_robot_kb(path, representation: str, size: float = 1.8, n_env: int = 3) -> KnowledgeBase:
+    """A saved knowledge base that fits the robot's ``representation`` features: its fingerprint, its action and
+    feature counts; else a one-line :class:`KnowledgeBaseError` naming the file and the features it holds."""
+    specs = {r: robot_spec(r, size=size, n_env=n_env) for r in ROBOT_REPRESENTATIONS}
+    spec = specs[representation] if representation in specs else robot_spec(representation, size=size, n_env=n_env)
+    kb = KnowledgeBase.load(path)
+    if kb.fingerprint != spec.fingerprint:
+        known = {s.fingerprint: r for r, s in specs.items()}
+        held = f"{known[kb.fingerprint]!r} features" if kb.fingerprint in known else "unknown features"
+        raise KnowledgeBaseError(f"{path}: feature fingerprint {kb.fingerprint!r} ({held}) does not match the "
+                                 f"study's representation {representation!r} ({spec.fingerprint!r})")
+    if (kb.n_actions, kb.n_features) != (N_ACTIONS, spec.n_features):
+        raise KnowledgeBaseError(f"{path}: holds {kb.n_actions} actions x {kb.n_features} features, the study's "
+                                 f"{representation!r} representation needs {N_ACTIONS} x {spec.n_features}")
+    return kb

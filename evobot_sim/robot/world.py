@@ -70,15 +70,21 @@ ARENA_SIZE_RANGE_M = (0.2, 100.0)
 START_CLEARANCE_M = 0.02
 
 
-def resolve_layout(layout: str | Layout) -> Layout:
-    """A :class:`Layout` (name/path loaded) fit for the robot: metres, a square arena of sane size with room for the robot.
+def resolve_layout(layout: str | Layout, goals: Sequence[str] = (), what: str = "target") -> Layout:
+    """A :class:`Layout` (name/path loaded) fit for the robot: metres, a square arena of sane size with room for the
+    robot, holding every goal of ``goals`` (e.g. a study's targets, its ``what``).
 
     Refused with :class:`InputError` naming the file: other units, a non-square arena, a
-    side outside :data:`ARENA_SIZE_RANGE_M`, or free space (inside the border wall) too
+    side outside :data:`ARENA_SIZE_RANGE_M`, free space (inside the border wall) too
     small for the robot's footprint (from the URDF) plus :data:`START_CLEARANCE_M` and
-    the "close" range on every side (no start pose could exist).
+    the "close" range on every side (no start pose could exist), or a goal of ``goals`` it lacks.
     """
     L = layout if isinstance(layout, Layout) else load_layout(layout)
+    have = [g.name for g in L.goals]
+    missing = [n for n in goals if n not in have]
+    if missing:
+        raise InputError(f"{L.source}: has no goal {missing[0]!r} (the study's {what}s: {', '.join(goals)}; "
+                         f"the layout's goals: {', '.join(have) or 'none'})")
     if L.units != "m":
         raise InputError(f"{L.source}: the robot arena needs units = \"m\", got {L.units!r}")
     if L.width != L.height:

@@ -51,7 +51,6 @@ from evobot_sim.studies.power import protocol_measures, run_measure
 from evobot_sim.studies.report import arm_of
 from evobot_sim.studies.robot_config import RobotStudyConfig
 from evobot_sim.studies.robot_exploration import explore_job
-from evobot_sim.studies.robot_study import require_goals
 from evobot_sim.studies.source_check import write_source_report
 from evobot_sim.studies.study_checks import run_study_source_check
 from evobot_sim.studies.study_jobs import plan_target_jobs, source_names, write_arm_knowledge, write_source_weights
@@ -143,9 +142,7 @@ def run_ablation(cfg: AblationConfig, out_dir: str | Path, workers: int = 2, pro
     """Run the grid; write ``ablation.csv`` / ``.png``, ``arena_check.*``, ``cells/*/`` and ``summary.json``; return the summary."""
     t0 = time.perf_counter()
     out = Path(out_dir)
-    layouts = {a: resolve_layout(a) for a in cfg.arenas}  # a bad arena fails here, before any work
-    for L in layouts.values():
-        require_goals(L, cfg.targets)
+    layouts = {a: resolve_layout(a, cfg.targets) for a in cfg.arenas}  # a bad arena fails here, before any work
     out.mkdir(parents=True, exist_ok=True)
 
     # 1. arena check: how much of the floor counts as "close"

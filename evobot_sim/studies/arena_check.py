@@ -38,14 +38,14 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from agents.io.atomic import atomic_write_json
 from arena.layout import Layout, available_layouts, load_layout
 
 from evobot_sim.errors import InputError
+from evobot_sim.results import Json, Plot, Table, write_files
 from evobot_sim.robot.gating import CLOSE_RANGE_M, safe_mask
 from evobot_sim.robot.world import World, resolve_layout
 
-__all__ = ["ArenaCheck", "close_share", "read_pose", "robot_layouts", "write_arena_report"]
+__all__ = ["ArenaCheck", "arena_report_files", "close_share", "read_pose", "robot_layouts", "write_arena_report"]
 
 _COMBO = ("L", "C", "R")
 
@@ -198,16 +198,20 @@ def close_share(layout: str | Layout, n_poses: int = 20_000, seed: int = 0, clea
 
 
 def write_arena_report(checks: list[ArenaCheck], out: str | Path, min_count: int = 10) -> list[Path]:
-    """``arena_check.png`` (one close-share map per layout), ``arena_check.csv`` (its cells), ``arena_check.json``.
+    """:func:`arena_report_files`, written; their paths."""
+    return write_files(arena_report_files(checks, out, min_count))
+
+
+def arena_report_files(checks: list[ArenaCheck], out: str | Path, min_count: int = 10) -> list:
+    """``arena_check.png`` (one close-share map per layout), ``arena_check.csv`` (its cells), ``arena_check.json``,
+    to write (:func:`evobot_sim.results.write_files`).
 
     Cells with fewer than ``min_count`` collision-free poses (e.g. the slivers along the
     walls) are left blank in the map; the CSV has every cell and a ``plotted`` column.
     """
     from evobot_sim import plots  # matplotlib: when a map is drawn (evobot_sim.commands)
-    from evobot_sim.results import write_plot
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     fig, axes = plots.plt.subplots(1, len(checks), figsize=(4.2 * len(checks), 3.8), squeeze=False)
     rows = []
     for ax, c in zip(axes[0], checks):
@@ -234,8 +238,6 @@ def write_arena_report(checks: list[ArenaCheck], out: str | Path, min_count: int
     axes[0, 0].set_ylabel("y (m)")
     fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, label="share of poses reading 'close' (<= 0.30 m)")
     header = ["layout", "x_lo", "y_lo", "cell_m", "n_poses", "close_share", "plotted"]
-    paths = [write_plot(fig, out / "arena_check.png", (out / "arena_check.csv", header, rows))]
-    atomic_write_json(out / "arena_check.json", {"check": "arena", "close_range_m": CLOSE_RANGE_M,
-                                                 "map_min_count": min_count,
-                                                 "layouts": [c.to_dict() for c in checks]})
-    return paths + [out / "arena_check.csv", out / "arena_check.json"]
+    return [Plot(fig, out / "arena_check.png", (Table(out / "arena_check.csv", header, rows),)),
+            Json(out / "arena_check.json", {"check": "arena", "close_range_m": CLOSE_RANGE_M,
+                                            "map_min_count": min_count, "layouts": [c.to_dict() for c in checks]})]

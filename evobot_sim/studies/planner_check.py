@@ -25,11 +25,12 @@ import numpy as np
 
 from agents.exploration.strategies import ADVICE, GREEDY, Decision, ExplorationStrategy, greedy_actions
 
+from evobot_sim.results import Json, Table, write_files
 from evobot_sim.robot.planner import Planner
 from evobot_sim.runner import Job
 from evobot_sim.studies.source_check import _start_seeds, wilson
 
-__all__ = ["PlannerAdvice", "plan_planner_check", "write_planner_report"]
+__all__ = ["PlannerAdvice", "plan_planner_check", "planner_report_files", "write_planner_report"]
 
 
 class PlannerAdvice(ExplorationStrategy):
@@ -126,14 +127,14 @@ def lines(result: dict) -> list[str]:
 
 
 def write_planner_report(result: dict, out) -> list[Path]:
-    """``planner_check.json`` and ``planner_check_episodes.csv`` in ``out``."""
-    from agents.io.atomic import atomic_write_json
+    """:func:`planner_report_files`, written; their paths."""
+    return write_files(planner_report_files(result, out))
 
-    from evobot_sim.results import write_csv
 
+def planner_report_files(result: dict, out) -> list:
+    """``planner_check_episodes.csv`` and ``planner_check.json`` in ``out``, to write
+    (:func:`evobot_sim.results.write_files`)."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    write_csv(out / "planner_check_episodes.csv", ["task", "start", "x0", "y0", "yaw0", "reached", "steps", "return",
-                                                   "close_share", "held_share"], result["episodes"])
-    atomic_write_json(out / "planner_check.json", {k: v for k, v in result.items() if k != "episodes"})
-    return [out / "planner_check.json", out / "planner_check_episodes.csv"]
+    return [Table(out / "planner_check_episodes.csv", ["task", "start", "x0", "y0", "yaw0", "reached", "steps",
+                                                       "return", "close_share", "held_share"], result["episodes"]),
+            Json(out / "planner_check.json", {k: v for k, v in result.items() if k != "episodes"})]

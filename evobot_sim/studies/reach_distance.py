@@ -5,7 +5,7 @@ planner's check each drive a policy from the same random starts for ``horizon_s`
 record, per start, its pose and whether the goal was reached.  A source that reaches its goal
 only from nearby fails most random starts of a 1.76 m arena however good it is there; the
 positive controls' protocol (:mod:`evobot_sim.studies.controlled_starts`) starts where they reach.
-This module reads those episode files back, measures each start's **path length** to the
+This module takes those checks' episodes, measures each start's **path length** to the
 task's goal (the planner's cheapest path on the footprint-inflated occupancy grid,
 :meth:`evobot_sim.robot.planner.GoalField.path_length`), and tabulates the reach share per
 distance bin (:data:`BINS_M`), in ``reach_distance.csv`` and ``reach_distance.png``.
@@ -13,58 +13,58 @@ distance bin (:data:`BINS_M`), in ``reach_distance.csv`` and ``reach_distance.pn
 
 from __future__ import annotations
 
-import csv
 import math
 from pathlib import Path
 
 import numpy as np
 
-from evobot_sim.results import write_plot
+from evobot_sim.results import Plot, Table
 from evobot_sim.robot.planner import GoalField, OccupancyGrid
 from evobot_sim.robot.model import RobotModel
 
 __all__ = ["BINS_M", "reach_by_distance"]
 
 BINS_M = (0.0, 0.3, 0.6, 0.9, 1.2, 1.5, math.inf)  #: the path-length bins (m)
-#: the checks' episode files in a study folder, by the check's name
-CHECKS = {"sources": "source_check_episodes.csv", "own_goal": "own_goal_check/source_check_episodes.csv",
-          "planner": "planner_check/planner_check_episodes.csv"}
+#: the checks in a study's results (their summary keys), by the name the table gives them
+CHECKS = {"sources": "source_check", "own_goal": "own_goal_check", "planner": "planner_check"}
 
 
-def _episodes(path: Path) -> list[dict]:
-    with path.open(newline="", encoding="utf-8") as f:
-        return list(csv.DictReader(f))
+def _starts(result: dict):
+    """A check's episodes as (task, policy, x0, y0, reached): the planner's rows have no policy column."""
+    if result["check"] == "planner":
+        return ((e[0], "planner", e[2], e[3], e[5]) for e in result["episodes"])
+    return ((e[0], e[1], e[3], e[4], e[6]) for e in result["episodes"])
 
 
-def reach_by_distance(out: Path, layout) -> dict:
-    """``{check: {task: {policy: [[bin_lo, bin_hi, starts, reached], ...]}}}`` of the study folder ``out``'s checks;
-    writes the CSV and the figure (nothing when no check ran)."""
-    out = Path(out)
-    found = {name: out / rel for name, rel in CHECKS.items() if (out / rel).is_file()}
+def reach_by_distance(checked: dict, layout, out: Path) -> tuple[dict, list]:
+    """``{check: {task: {policy: [[bin_lo, bin_hi, starts, reached], ...]}}}`` of a study's check results
+    (``checked``: by summary key, None where a check did not run), and the CSV and figure to write into
+    ``out`` (none when no check ran)."""
+    found = {name: checked[key] for name, key in CHECKS.items() if checked.get(key) is not None}
     if not found:
-        return {}
+        return {}, []
     grid, fields = OccupancyGrid(layout, RobotModel.load()), {}
     table, rows = {}, []
     edges = np.array(BINS_M)
-    for check, path in found.items():
+    for check, result in found.items():
         table[check] = {}
-        for e in _episodes(path):
-            task, policy = e["task"], e.get("policy", "planner")
+        for task, policy, x0, y0, reached in _starts(result):
             if task not in fields:
                 fields[task] = GoalField(grid, layout.goal(task).center)
-            d = fields[task].path_length((float(e["x0"]), float(e["y0"])))
+            d = fields[task].path_length((float(x0), float(y0)))
             b = int(np.searchsorted(edges, d, side="right") - 1)
             cells = table[check].setdefault(task, {}).setdefault(policy, [[lo, hi, 0, 0] for lo, hi in
                                                                           zip(BINS_M, BINS_M[1:])])
             cells[b][2] += 1
-            cells[b][3] += e["reached"] == "True"
+            cells[b][3] += bool(reached)
     for check, tasks in table.items():
         for task, policies in tasks.items():
             for policy, cells in policies.items():
                 rows += [[check, task, policy, lo, hi, n, k, round(k / n, 4) if n else ""] for lo, hi, n, k in cells]
-    import matplotlib.pyplot as plt  # lazy: matplotlib is heavy (commands/__init__.py)
+    from evobot_sim import plots  # matplotlib: when the figure is drawn (evobot_sim.commands)
 
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+    out = Path(out)
+    fig, ax = plots.plt.subplots(figsize=(6, 3.5))
     mids = [(lo + min(hi, lo + 0.3)) / 2 for lo, hi in zip(BINS_M, BINS_M[1:])]
     for check, tasks in table.items():
         for task, policies in tasks.items():
@@ -77,7 +77,5 @@ def reach_by_distance(out: Path, layout) -> dict:
     ax.set_ylabel("reach share")
     ax.set_ylim(-0.02, 1.02)
     ax.legend(fontsize=6, ncol=3)
-    write_plot(fig, out / "reach_distance.png",
-               (out / "reach_distance.csv", ["check", "task", "policy", "bin_lo_m", "bin_hi_m", "starts", "reached",
-                                             "reach_share"], rows))
-    return table
+    header = ["check", "task", "policy", "bin_lo_m", "bin_hi_m", "starts", "reached", "reach_share"]
+    return table, [Plot(fig, out / "reach_distance.png", (Table(out / "reach_distance.csv", header, rows),))]

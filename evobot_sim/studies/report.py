@@ -1,13 +1,15 @@
 """The robot study's report, one entry point (:func:`write_report`): every file of its folder after the runs.
 
-The checks' reports first (arena, source policies, the positive controls'); then the parts,
-each handed the values it reads (the targets, every arm's runs, ...) rather than the study's
-configuration, each returning what it says and the files that show it (figures with CSVs of
-exactly what they plot, tables): where the tasks were found, the knowledge base, returns,
-learning curves, the verdicts (:mod:`.transfer_verdicts`), the power of the comparisons
-(:mod:`.power`), the "eval" and "starts" protocols' tables (:mod:`.evaluation`, :mod:`.controlled_starts`), the SF arms'
-(:mod:`.sfql_verdicts`).  The entry point writes those files at once, then a short replay
-video (an env of the study's settings), and last ``summary.json``.
+The parts are each handed the values they read (the targets, every arm's runs, ...) rather
+than the study's configuration, and each returns what it says and the files that show it
+(figures with CSVs of exactly what they plot, tables, JSON, bytes; :mod:`evobot_sim.results`):
+the checks' reports (arena, source policies, the positive controls'), where the tasks were
+found, the knowledge base, returns, learning curves, the verdicts
+(:mod:`.transfer_verdicts`), the power of the comparisons (:mod:`.power`), the "eval" and
+"starts" protocols' tables (:mod:`.evaluation`, :mod:`.controlled_starts`), the SF arms'
+(:mod:`.sfql_verdicts`), the checks' reach against distance (:mod:`.reach_distance`) and the
+replay's video and frames (:mod:`.replay`).  The entry point writes those files at once,
+then ``summary.json``.
 """
 
 from __future__ import annotations
@@ -17,26 +19,24 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.io.atomic import atomic_write_bytes
 from agents.similarity import cosine_to_rows
+from agents.som.retention import retention_summary
 
 from evobot_sim import plots
-from evobot_sim.envs.evobot import EvoBotEnv
-from evobot_sim.render import browser_video, encode_png
-from evobot_sim.render_panel import SomPanel
 from evobot_sim.results import Plot, Table, mean_ci95, versions, write_files, write_summary
-from evobot_sim.studies.arena_check import write_arena_report
+from evobot_sim.studies.arena_check import arena_report_files
 from evobot_sim.studies.controlled_starts import starts_table
 from evobot_sim.studies.evaluation import EVAL_MEASURES, eval_measure
-from evobot_sim.studies.planner_check import write_planner_report
+from evobot_sim.studies.planner_check import planner_report_files
 from evobot_sim.studies.power import power_table, visibility
 from evobot_sim.studies.reach_distance import reach_by_distance
+from evobot_sim.studies.replay import replay_files
 from evobot_sim.studies.robot_config import SFQL
 from evobot_sim.studies.sfql_verdicts import sfql_verdicts
-from evobot_sim.studies.source_check import write_source_report
+from evobot_sim.studies.source_check import source_report_files
 from evobot_sim.studies.transfer_verdicts import transfer_verdicts
 
-__all__ = ["PAPER", "arm_of", "write_checks", "write_report"]
+__all__ = ["PAPER", "arm_of", "check_files", "write_report"]
 
 PAPER = ("Paper (Fig. of robot results): all average returns are negative; SOM-based exploration "
          "accumulates a higher average return than ε-greedy on T1, T2 and T3 (ε = 0.7, 10 runs of 300 s).")
@@ -48,31 +48,31 @@ def arm_of(kwargs: dict, names) -> str:
     return kwargs["strategy"] if src < 0 else f"fixed_source:{names[src]}"
 
 
-def write_report(cfg, out: Path, layout, names, explored, kb, jobs, results, arena, checked: dict,
+def write_report(cfg, out: Path, layout, names, explored, kb, jobs, results, arena, checked: dict, replay,
                  facts: dict) -> dict:
     """The study's report in ``out`` and its ``summary.json``; returns the summary.
 
     ``jobs`` / ``results``: the target runs; ``arena``: the arena check; ``checked``: every other check's result
-    by summary key (:meth:`evobot_sim.studies.study_checks.StudyChecks.results`); ``facts``: what the study says
-    of its own run (wall time, workers, ...), put in the summary after the report's entries and before the checks'.
+    by summary key (:meth:`evobot_sim.studies.study_checks.StudyChecks.results`); ``replay``: the replay job's
+    result (None: none ran); ``facts``: what the study says of its own run (wall time, workers, ...), put in the
+    summary after the report's entries and before the checks'.
     """
-    checks = write_checks(out, arena, checked)
     targets = list(cfg.targets)
     arms = list(dict.fromkeys(arm_of(j.kwargs, names) for j in jobs))  # the arms that ran
     by = {(arm_of(j.kwargs, names), j.kwargs["run"]): r for j, r in zip(jobs, results)}
     runs = {a: [by[(a, r)] for r in range(cfg.runs) if (a, r) in by] for a in arms}
     seen, W = explored["seen_at"], explored["weights"]
+    checks, files = check_files(out, arena, checked)
     sims = cosine_to_rows(W, kb.nodes) if len(W) else np.zeros((0, 0))  # (N, K): every node to every source
     node_source = sims.argmax(axis=1) if len(W) else np.zeros(0, int)  # (N,) each node's most similar source
-
     map_summary, map_files = _som_map(out, names, sims, kb) if len(W) else (None, [])
     table, returns_files = _returns(out, targets, arms, runs, cfg.run_s)
     transfer, transfer_files = transfer_verdicts(out, targets, runs, layout, names, node_source, cfg.run_s,
                                                  cfg.control_hz)
     power, power_files = power_table(out, targets, runs, cfg.protocol, cfg.control_hz)  # gains over eps-greedy, MDD
     extra = {"power": power, "power_visibility": visibility(power)}  # can the measures see the positive controls?
-    files = [_clusters(out, layout, names, seen, cfg.explore_s), *map_files, *returns_files,
-             _curves(out, targets, arms, runs, cfg.steps(cfg.run_s), cfg.control_hz), *transfer_files, *power_files]
+    files += [_clusters(out, layout, names, seen, cfg.explore_s), *map_files, *returns_files,
+              _curves(out, targets, arms, runs, cfg.steps(cfg.run_s), cfg.control_hz), *transfer_files, *power_files]
     if cfg.protocol == "eval":
         extra["evaluation"], eval_file = _eval_table(out, targets, runs, cfg.control_hz)
         files.append(eval_file)
@@ -82,13 +82,9 @@ def write_report(cfg, out: Path, layout, names, explored, kb, jobs, results, are
     if any(s in SFQL for s in arms):  # jump-start and the psi fit's time
         extra["sfql"], sfql_files = sfql_verdicts(out, targets, runs, explored, cfg.run_s, cfg.control_hz)
         files += sfql_files
-    write_files(files)
-    extra["reach_distance"] = reach_by_distance(out, layout)  # the checks' reach against the start's path length
-
-    # a short video and a few frames of a target run (greedy on run 0's learned T1 weights)
-    som_run = by.get(("som_advice", 0))
-    media = _video(cfg, out, som_run or by.get((arms[0], 0)),
-                   panel=(kb, W, names) if som_run is not None and len(W) and not kb.is_empty else None)
+    extra["reach_distance"], reach_files = reach_by_distance(checked, layout, out)  # reach against path length
+    media, media_files = replay_files(out, replay)
+    write_files([*files, *reach_files, *media_files])
     summary = {**extra, "study": "robot", "config": cfg.to_dict(),
                "source_tasks": dict(zip(names, explored["patterns"].tolist())),
                "exploration_steps": int(explored["steps"]),
@@ -96,28 +92,26 @@ def write_report(cfg, out: Path, layout, names, explored, kb, jobs, results, are
                "source_learning_s": float(explored["fqi_seconds"]) if "fqi_seconds" in explored else None,
                "results": table, "paper": PAPER, "som_map": map_summary, "transfer": transfer,
                "media": media, "versions": versions(), "files": sorted(p.name for p in out.iterdir() if p.is_file()),
-               **facts, **checks}
+               **facts, "kb_retention": retention_summary(kb), "kb_nodes": int(kb.n_nodes), **checks}
     write_summary(out, summary)
     return summary
 
 
-def write_checks(out: Path, arena, checked: dict) -> dict:
-    """The arena check and every check of ``checked`` written (the source check into ``out``, each positive
-    control's into its own folder); their summary entries."""
-    write_arena_report([arena], out)
+def check_files(out: Path, arena, checked: dict) -> tuple[dict, list]:
+    """The arena check's and every check of ``checked``'s summary entries, and their files to write (the source
+    check's into ``out``, each positive control's into its own folder)."""
+    files = arena_report_files([arena], out)
     src = checked["source_check"]
     if src is not None:
-        write_source_report(src, out)
+        files += source_report_files(src, out)
     controls = {k: v for k, v in checked.items() if k != "source_check"}
     for name, res in controls.items():
-        if res.get("check") == "source_policy":
-            write_source_report(res, out / name)
-        else:
-            write_planner_report(res, out / name)
+        report = source_report_files if res.get("check") == "source_policy" else planner_report_files
+        files += report(res, out / name)
     entries = {"arena_check": arena.summary(),
                "source_check": ({k: v for k, v in src.items() if k != "episodes"} if src is not None else
                                 {"verdict": "no source task to check", "transfer_evaluable": False})}
-    return {**entries, **{name: {k: v for k, v in res.items() if k != "episodes"} for name, res in controls.items()}}
+    return {**entries, **{name: {k: v for k, v in res.items() if k != "episodes"} for name, res in controls.items()}}, files
 
 
 def _arena(ax, layout) -> None:
@@ -251,32 +245,3 @@ def _eval_table(out: Path, targets, runs: dict, control_hz: float) -> tuple[dict
                 e[m] = [round(mu, 3), round(hw, 3) if np.isfinite(hw) else None]
             rows += [[a, t, float(at[p]), float(share[:, p].mean()), len(res)] for p in range(len(at))]
     return table, Table(out / "evaluation.csv", ["arm", "target", "time_s", "mean_reach_share", "runs"], rows)
-
-
-def _video(cfg, out: Path, res, steps: int = 45, panel=None) -> list[str]:
-    """A short greedy replay of run 0's learned T1 weights; ``panel`` = (knowledge base, source weights,
-    names) for a SOM arm's run: its frames show the map and the winner node of those weights."""
-    if res is None or "weights_T1_run0" not in res:
-        return []
-    W = np.asarray(res["weights_T1_run0"])
-    env = EvoBotEnv(arena=cfg.arena, task=cfg.targets[0], tasks=(), physics=cfg.physics, render_mode="rgb_array",
-                    localization_profile=cfg.localization, representation=cfg.representation)
-    if panel is not None:
-        kb_, W_src, names_ = panel
-        env.som_panel = SomPanel.from_weights(kb_.nodes, kb_.side, W_src, names_, winner=kb_.winner(W.ravel())[0])
-    _, info = env.reset(seed=cfg.seed)
-    written = []
-    with browser_video(out, "run", fps=cfg.control_hz, size=env.render_size) as mp4:
-        for i in range(steps):
-            frame = env.render()
-            mp4.write(frame)
-            if i % 15 == 0:
-                atomic_write_bytes(out / f"frame_{i:03d}.png", encode_png(frame))
-                written.append(f"frame_{i:03d}.png")
-            _, _, term, trunc, info = env.step(int(np.argmax(W @ info["features"])))
-            if term or trunc:
-                break
-    env.close()
-    for other in {"run.mp4", "run.webm"} - {mp4.path.name}:  # an older run's video in the other container
-        (out / other).unlink(missing_ok=True)
-    return written + [mp4.path.name]

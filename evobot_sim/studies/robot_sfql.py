@@ -45,7 +45,6 @@ What the report says of the SF arms (the jump-start, their differences, the ψ f
 
 from __future__ import annotations
 
-import hashlib
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -61,13 +60,14 @@ from agents.sf.learner import SFLearner
 from agents.sf.learner import sf_config as _sf_config
 from agents.sf.reward_features import RewardFeatures
 from agents.sf.successor_features import SFConfig, SFQLAgent, SuccessorFeatures
-from agents.sf.sf_file import load_successor_features, save_successor_features
+from agents.sf.sf_file import load_successor_features, sf_file_bytes
 
+from evobot_sim.results import Blob
 from evobot_sim.robot.reward import reward_features as robot_reward_features
 from evobot_sim.studies.controlled_starts import ControlledStarts, episode_cap, record_starts, starts_for
 from evobot_sim.studies.robot_config import REGISTRY, RobotStudyConfig, make_env
 
-__all__ = ["goal_bits", "reward_features", "source_successor_features", "write_source_sf", "sfql_target_job"]
+__all__ = ["goal_bits", "reward_features", "source_successor_features", "source_sf_file", "sfql_target_job"]
 
 
 def _goals(layout, targets) -> tuple[np.ndarray, np.ndarray]:
@@ -116,13 +116,12 @@ def source_successor_features(c: RobotStudyConfig, layout, patterns, W, log_arra
             if fit.max_delta else 0.0}
 
 
-def write_source_sf(path: Path, explored: dict, names, targets, fingerprint: str, gamma: float) -> str:
-    """Save step 1's source ψ set (``successor_features.npz``) and return its sha (the jobs are keyed by it)."""
+def source_sf_file(path: Path, explored: dict, names, targets, fingerprint: str, gamma: float) -> Blob:
+    """Step 1's source ψ set as the file to write at ``path`` (``successor_features.npz``)."""
     rf = reward_features(explored["patterns"], len(targets))
     sf = SuccessorFeatures(np.asarray(explored["sf_theta"], float), np.asarray(explored["sf_w"], float),
                            np.asarray(explored["sf_terminal"], np.int64), list(names), rf.names, fingerprint, gamma)
-    save_successor_features(sf, path)
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+    return Blob(Path(path), sf_file_bytes(sf, path))
 
 
 def sf_config(c: RobotStudyConfig, strategy: str) -> SFConfig:

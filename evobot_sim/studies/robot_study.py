@@ -35,11 +35,11 @@ Every run builds its own PyBullet world (a fresh :class:`~evobot_sim.envs.evobot
 per exploration and per target of a run, closed afterwards), so nothing carries from one
 run to the next in a worker and results do not depend on how jobs fall on workers.
 
-Jobs (exploration; then the checks' and one per strategy × run) run on the cached process pool or Ray.
-This module runs the steps in order and hands each the values it needs; step 1 is
+Jobs (exploration; then the checks' and one per strategy × run; last the replay) run on the cached process pool
+or Ray.  This module runs the steps in order and hands each the values it needs; step 1 is
 :mod:`.robot_exploration`, step 2's files and step 3's jobs :mod:`.study_jobs` (the runs themselves
-:mod:`.target_runs`), the checks :mod:`.study_checks`, and the whole report, from the folder's
-figures to ``summary.json``, :func:`evobot_sim.studies.report.write_report`.
+:mod:`.target_runs`), the checks :mod:`.study_checks`, the replay :mod:`.replay`, and the whole report, from the
+folder's figures to ``summary.json``, :func:`evobot_sim.studies.report.write_report`.
 """
 
 from __future__ import annotations
@@ -52,59 +52,34 @@ import numpy as np
 
 from agents.features import FeatureSpec
 from agents.som.knowledge_base import KnowledgeBase, KnowledgeBaseError
-from agents.som.retention import retention_summary
 from agents.som.retentive import GrowthRule
 from arena.layout_types import Layout
 
-from evobot_sim.errors import InputError
-from evobot_sim.robot.drive import N_ACTIONS
-from evobot_sim.robot.features import ROBOT_REPRESENTATIONS, robot_spec
+from evobot_sim.results import write_files
+from evobot_sim.robot.features import load_robot_kb, robot_spec
 from evobot_sim.robot.world import resolve_layout
 from evobot_sim.runner import Job, run_jobs
 from evobot_sim.studies.arena_check import close_share
+from evobot_sim.studies.replay import plan_replay
 from evobot_sim.studies.robot_config import DEFAULT_STRATEGIES, SOURCE_LEARNERS, STRATEGIES, RobotStudyConfig
 from evobot_sim.studies.robot_exploration import explore_job
 from evobot_sim.studies.study_checks import StudyChecks, plan_checks
-from evobot_sim.studies.study_jobs import (build_knowledge_base, plan_target_jobs, skipped_arms, source_names,
-                                           write_knowledge)
+from evobot_sim.studies.study_jobs import knowledge, plan_target_jobs, skipped_arms, source_names
 
-__all__ = ["RobotStudyConfig", "StudyPlan", "plan_study", "require_goals", "run_robot_study", "run_robot_studies",
+__all__ = ["RobotStudyConfig", "StudyPlan", "plan_study", "run_robot_study", "run_robot_studies",
            "STRATEGIES", "DEFAULT_STRATEGIES", "SOURCE_LEARNERS"]
-
-
-def require_goals(layout, names, what: str = "target") -> None:
-    """Refuse (naming the layout) a study whose ``names`` are not all goals of ``layout``."""
-    goals = [g.name for g in layout.goals]
-    missing = [n for n in names if n not in goals]
-    if missing:
-        raise InputError(f"{layout.source}: has no goal {missing[0]!r} (the study's {what}s: {', '.join(names)}; "
-                         f"the layout's goals: {', '.join(goals) or 'none'})")
-
-
-def _load_kb_in(path, spec: FeatureSpec, representation: str, size: float, n_env: int) -> KnowledgeBase:
-    """A saved knowledge base that fits the study's features ``spec``: its fingerprint, action and feature count."""
-    kb = KnowledgeBase.load(path)
-    if kb.fingerprint != spec.fingerprint:
-        known = {robot_spec(r, size=size, n_env=n_env).fingerprint: r for r in ROBOT_REPRESENTATIONS}
-        held = f"{known[kb.fingerprint]!r} features" if kb.fingerprint in known else "unknown features"
-        raise KnowledgeBaseError(f"{path}: feature fingerprint {kb.fingerprint!r} ({held}) does not match the "
-                                 f"study's representation {representation!r} ({spec.fingerprint!r})")
-    if (kb.n_actions, kb.n_features) != (N_ACTIONS, spec.n_features):
-        raise KnowledgeBaseError(f"{path}: holds {kb.n_actions} actions x {kb.n_features} features, the study's "
-                                 f"{representation!r} representation needs {N_ACTIONS} x {spec.n_features}")
-    return kb
 
 
 @dataclass
 class StudyPlan:
-    """One robot study on its way through the three steps (what :func:`run_robot_study` does in order).
+    """One robot study on its way through its steps (what :func:`run_robot_study` does in order).
 
     :func:`plan_study` checks every input and makes the folder; :meth:`exploration` is step 1's
-    job; :meth:`targets` builds the knowledge base from its result and returns the checks'
-    jobs followed by step 3's (they do not depend on each other, so one pool runs them, on
-    any backend); :meth:`finish` hands everything to the report.
-    :func:`run_robot_studies` runs several plans with their jobs in one pool (the demo's two
-    configurations).
+    job; :meth:`targets` writes step 2's files (the knowledge base, ...) from its result and returns
+    the checks' jobs followed by step 3's (they do not depend on each other, so one pool runs them,
+    on any backend); :meth:`replay` is the replay's job, from a target run; :meth:`finish` hands
+    everything to the report.  :func:`run_robot_studies` runs several plans with their jobs in one
+    pool (the demo's two configurations).
     """
 
     cfg: RobotStudyConfig
@@ -123,45 +98,54 @@ class StudyPlan:
         return Job(explore_job, {"cfg": self.cfg.to_dict()}, f"explore{':' + self.out.name if self.out.name else ''}")
 
     def targets(self, explored: dict) -> list[Job]:
-        """Step 2 (the knowledge base and every file an arm consults, written); the checks' jobs, then step 3's
-        (one pool can run them all)."""
-        cfg = self.cfg
+        """Step 2's files (the knowledge base and every file an arm consults), written; the checks' jobs, then
+        step 3's (one pool can run them all)."""
+        cfg, W = self.cfg, explored["weights"]
         self.names = source_names(self.layout, explored["patterns"])
-        self.kb, self.t_kb = build_knowledge_base(explored["weights"], self.base, self.spec, cfg)
-        self.skipped = skipped_arms(cfg.strategies, len(explored["weights"]), self.kb.is_empty, self.kb_in)
+        kb_empty = not len(W) and (self.base is None or self.base.is_empty)
+        self.skipped = skipped_arms(cfg.strategies, len(W), kb_empty, self.kb_in)
         arms = [s for s in cfg.strategies if s not in self.skipped]
-        kbs = write_knowledge(cfg, self.out, self.kb, explored, self.names, self.spec.fingerprint, arms)
         self.checks = plan_checks(cfg, self.layout, explored, self.names)
-        return self.checks.jobs + plan_target_jobs(cfg, arms, kbs, self.names)
+        self.kb, self.t_kb, kbs, files = knowledge(cfg, self.out, self.base, self.spec, explored, self.names, arms)
+        jobs = self.checks.jobs + plan_target_jobs(cfg, arms, kbs, self.names, files)
+        write_files(files)  # before the jobs run: they are keyed by these files' content
+        return jobs
 
-    def finish(self, explored: dict, jobs: list[Job], results: list[dict], wall_s: float, workers: int,
-               backend: str) -> dict:
+    def replay(self, jobs: list[Job], results: list[dict]) -> list[Job]:
+        """The replay's job (none if the run kept no weights): run 0 of SOM advice (its frames show the map), else
+        the first target run 0 (``jobs``/``results``: :meth:`targets`'s)."""
+        runs = [(j.kwargs, r) for j, r in zip(jobs, results) if "strategy" in j.kwargs and j.kwargs["run"] == 0]
+        som = next((r for k, r in runs if k["strategy"] == "som_advice"), None)
+        if som is None:
+            return plan_replay(self.cfg, runs[0][1] if runs else None)
+        panel = (self.out / "knowledge_base.npz", self.out / "source_weights.npz")
+        return plan_replay(self.cfg, som, panel if len(self.names) and not self.kb.is_empty else None)
+
+    def finish(self, explored: dict, jobs: list[Job], results: list[dict], replayed: list[dict], wall_s: float,
+               workers: int, backend: str) -> dict:
         """The checks' results and the arena check, then the report and ``summary.json``; returns the summary
-        (``jobs``/``results``: :meth:`targets`'s)."""
+        (``jobs``/``results``: :meth:`targets`'s; ``replayed``: :meth:`replay`'s)."""
         # the report draws with matplotlib: imported when it is written, not with the study (evobot_sim.commands)
         from evobot_sim.studies.report import write_report
 
         cfg = self.cfg
         n = len(self.checks.jobs)
-        checked = self.checks.results(results[:n])
-        arena = close_share(self.layout, n_poses=cfg.arena_poses, seed=cfg.seed)
         facts = {"representation": cfg.representation, "n_features": self.spec.n_features,
                  "feature_fingerprint": self.spec.fingerprint, "wall_time_s": round(wall_s, 2),
                  "kb_build_s": round(self.t_kb, 2), "workers": workers, "backend": backend, "kb_in": self.kb_in,
-                 # how well the knowledge base still holds every source it stored
-                 "kb_retention": retention_summary(self.kb), "kb_nodes": int(self.kb.n_nodes),
                  "skipped_arms": dict(self.skipped), "control_steps": control_steps_of(explored, results)}
+        checked = self.checks.results(results[:n])
+        arena = close_share(self.layout, n_poses=cfg.arena_poses, seed=cfg.seed)
         return write_report(cfg, self.out, self.layout, self.names, explored, self.kb, jobs[n:], results[n:], arena,
-                            checked, facts)
+                            checked, replayed[0] if replayed else None, facts)
 
 
 def plan_study(cfg: RobotStudyConfig, out_dir: str | Path, kb_in: str | Path | None = None) -> StudyPlan:
     """Check every input of a study (arena, targets, ``kb_in``), then make its folder."""
-    layout = resolve_layout(cfg.arena)  # a bad arena file fails here, before any work
-    require_goals(layout, cfg.targets)
+    layout = resolve_layout(cfg.arena, cfg.targets)  # a bad arena file fails here, before any work
     n_env = len(layout.stimuli)
     spec = robot_spec(cfg.representation, size=layout.width, n_env=n_env)  # = the env's feature_spec
-    base = (_load_kb_in(kb_in, spec, cfg.representation, layout.width, n_env)
+    base = (load_robot_kb(kb_in, cfg.representation, layout.width, n_env)
             if kb_in is not None else None)  # ... a bad KB
     if base is not None and cfg.growth_rule != GrowthRule() and base.rule != cfg.growth_rule:
         raise KnowledgeBaseError(f"{kb_in}: stores tasks with growth rule {base.rule.rule!r} (rho {base.rule.rho:g}), "
@@ -177,16 +161,19 @@ def run_robot_study(cfg: RobotStudyConfig, out_dir: str | Path, workers: int = 2
     """Run the study; write the report into ``out_dir``; return the JSON summary."""
     t0 = time.perf_counter()
     plan = plan_study(cfg, out_dir, kb_in)
-    (explored,) = run_jobs([plan.exploration()], plan.out, workers=1, progress=progress, desc="exploration")
+    explore = plan.exploration()
+    (explored,) = run_jobs([explore], plan.out, workers=1, progress=progress, desc="exploration")
     jobs = plan.targets(explored)
     results = run_jobs(jobs, plan.out, workers=workers, progress=progress, desc="source checks + target runs",
                        backend=backend)
-    return plan.finish(explored, jobs, results, time.perf_counter() - t0, workers, backend)
+    replayed = run_jobs(plan.replay(jobs, results), plan.out, workers=1, progress=progress, desc="replay")
+    return plan.finish(explored, jobs, results, replayed, time.perf_counter() - t0, workers, backend)
 
 
 def run_robot_studies(plans: list[StudyPlan], folder: str | Path, workers: int = 2, progress: bool = True,
                       backend: str = "process") -> list[dict]:
-    """Several studies with their explorations in one pool and their target runs in another.
+    """Several studies with their explorations in one pool, their checks and target runs in another, and their
+    replays in a third.
 
     The same jobs as :func:`run_robot_study` would run for each plan (so the same results),
     cached in ``folder/jobs``; pooling keeps both cores busy while one study's exploration
@@ -196,14 +183,23 @@ def run_robot_studies(plans: list[StudyPlan], folder: str | Path, workers: int =
     explored = run_jobs([p.exploration() for p in plans], folder, workers=workers, progress=progress,
                         desc="explorations", backend=backend)
     jobs = [p.targets(e) for p, e in zip(plans, explored)]
-    flat = run_jobs([j for js in jobs for j in js], folder, workers=workers, progress=progress,
-                    desc="source checks + target runs", backend=backend)
-    out, k = [], 0
-    for p, e, js in zip(plans, explored, jobs):
-        out.append((p, e, js, flat[k:k + len(js)]))
-        k += len(js)
+    results = _split(run_jobs([j for js in jobs for j in js], folder, workers=workers, progress=progress,
+                              desc="source checks + target runs", backend=backend), jobs)
+    replays = [p.replay(js, res) for p, js, res in zip(plans, jobs, results)]
+    replayed = _split(run_jobs([j for js in replays for j in js], folder, workers=workers, progress=progress,
+                               desc="replays", backend=backend), replays)
     wall = time.perf_counter() - t0
-    return [p.finish(e, js, res, wall, workers, backend) for p, e, js, res in out]
+    return [p.finish(e, js, res, rep, wall, workers, backend)
+            for p, e, js, res, rep in zip(plans, explored, jobs, results, replayed)]
+
+
+def _split(flat: list, groups: list[list]) -> list[list]:
+    """``flat`` cut into consecutive pieces as long as each of ``groups``."""
+    out, k = [], 0
+    for g in groups:
+        out.append(flat[k:k + len(g)])
+        k += len(g)
+    return out
 
 
 def control_steps_of(explored: dict, results: list[dict]) -> int:

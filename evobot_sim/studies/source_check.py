@@ -45,9 +45,10 @@ from pathlib import Path
 import numpy as np
 
 from agents.exploration.strategies import greedy_actions
-from agents.io.atomic import atomic_write_json
+from arena.layout_types import Layout
 
 from evobot_sim.errors import InputError
+from evobot_sim.results import Json, Plot, Table, write_files
 from evobot_sim.robot.world import resolve_layout
 from evobot_sim.runner import Job, run_jobs
 
@@ -58,7 +59,7 @@ __all__ = [
     "verdict",
     "weights_from_file",
     "wilson",
-    "write_source_report",
+    "source_report_files", "write_source_report",
 ]
 
 POLICIES = ("stored", "random")
@@ -159,7 +160,7 @@ def _summary(res: dict) -> dict:
 
 def plan_source_check(weights, names, arena="evobot", n_starts: int = 20, horizon_s: float = 60.0,
                       seed: int = 0, env_kwargs: dict | None = None, n_boot: int = 2000,
-                      mask_unsafe: bool = False) -> "SourceCheckPlan":
+                      mask_unsafe: bool = False, layout: Layout | None = None) -> "SourceCheckPlan":
     """Check the inputs of a source-policy check and make its jobs (one per task × policy); nothing runs.
 
     :meth:`SourceCheckPlan.result` turns the jobs' results into :func:`source_policy_check`'s
@@ -184,6 +185,8 @@ def plan_source_check(weights, names, arena="evobot", n_starts: int = 20, horizo
         Bootstrap resamples for the reach-rate difference.
     mask_unsafe : bool
         Diagnostic: both policies pick the greedy action among the safe ones (module docstring).
+    layout : Layout, optional
+        ``arena`` already resolved (:func:`evobot_sim.robot.world.resolve_layout`), e.g. by a study.
 
     Returns
     -------
@@ -201,7 +204,7 @@ def plan_source_check(weights, names, arena="evobot", n_starts: int = 20, horizo
         raise InputError("weights contain NaN or inf")
     if int(n_starts) != n_starts or n_starts < 1 or not horizon_s > 0:
         raise InputError(f"n_starts must be a positive integer and horizon_s positive, got {n_starts}, {horizon_s}")
-    L = resolve_layout(arena)
+    L = layout if layout is not None else resolve_layout(arena)
     goals = [g.name for g in L.goals]
     for n in names:
         if n not in goals:
@@ -334,13 +337,16 @@ def weights_from_file(path) -> tuple[np.ndarray, list[str], str | None]:
 
 # ---------------------------------------------------------------------------- report
 def write_source_report(result: dict, out) -> list[Path]:
+    """:func:`source_report_files`, written; their paths."""
+    return write_files(source_report_files(result, out))
+
+
+def source_report_files(result: dict, out) -> list:
     """``source_check.png`` (reach rates, Wilson 95 %), ``source_check.csv`` (what it plots),
-    ``source_check_episodes.csv`` and ``source_check.json``."""
+    ``source_check_episodes.csv`` and ``source_check.json``, to write (:func:`evobot_sim.results.write_files`)."""
     from evobot_sim import plots  # matplotlib: when the figure is drawn (evobot_sim.commands)
-    from evobot_sim.results import write_plot
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     names = list(result["tasks"])
     fig, ax = plots.plt.subplots(figsize=(1.2 + 1.3 * len(names), 3.2))
     rows = []
@@ -359,11 +365,9 @@ def write_source_report(result: dict, out) -> list[Path]:
     how = "greedy among safe actions" if c.get("mask_unsafe") else "frozen greedy source policies"
     ax.set_title(f"{how}, {c['n_starts']} starts x {c['horizon_s']:g} s", fontsize=8)
     ax.legend(fontsize=7)
-    paths = [write_plot(fig, out / "source_check.png",
-                        (out / "source_check.csv", ["task", "policy", "reach_rate", "wilson_lo", "wilson_hi",
-                                                    "mean_return", "mean_steps_to_goal", "starts"], rows),
-                        (out / "source_check_episodes.csv", ["task", "policy", "start", "x0", "y0", "yaw0", "reached",
-                                                             "steps", "return", "close_share", "held_share"],
-                         result["episodes"]))]
-    atomic_write_json(out / "source_check.json", {k: v for k, v in result.items() if k != "episodes"})
-    return paths + [out / "source_check.csv", out / "source_check_episodes.csv", out / "source_check.json"]
+    header = ["task", "policy", "reach_rate", "wilson_lo", "wilson_hi", "mean_return", "mean_steps_to_goal", "starts"]
+    episodes = ["task", "policy", "start", "x0", "y0", "yaw0", "reached", "steps", "return", "close_share",
+                "held_share"]
+    return [Plot(fig, out / "source_check.png", (Table(out / "source_check.csv", header, rows),
+                                                 Table(out / "source_check_episodes.csv", episodes, result["episodes"]))),
+            Json(out / "source_check.json", {k: v for k, v in result.items() if k != "episodes"})]

@@ -33,13 +33,14 @@ def _env_kwargs(cfg: RobotStudyConfig) -> dict:
 
 def plan_study_source_check(cfg: RobotStudyConfig, layout, W, names) -> SourceCheckPlan | None:
     """The source check of the discovered sources ``names`` (weights ``W``) that are goals of the layout
-    (None if there is none: a combined pattern such as "S1+S2" is no goal)."""
+    (``cfg.arena``, resolved; None if there is none: a combined pattern such as "S1+S2" is no goal)."""
     goals = {g.name for g in layout.goals}
     keep = [k for k, n in enumerate(names) if n in goals]
     if not keep:
         return None
     return plan_source_check(W[keep], [names[k] for k in keep], arena=cfg.arena, n_starts=cfg.source_starts,
-                             horizon_s=cfg.source_horizon_s, seed=cfg.seed, env_kwargs=_env_kwargs(cfg))
+                             horizon_s=cfg.source_horizon_s, seed=cfg.seed, env_kwargs=_env_kwargs(cfg),
+                             layout=layout)
 
 
 def run_study_source_check(cfg: RobotStudyConfig, layout, W, names, workers: int, progress: bool, folder,
@@ -52,14 +53,15 @@ def run_study_source_check(cfg: RobotStudyConfig, layout, W, names, workers: int
                                 backend=backend))
 
 
-def plan_control_checks(cfg: RobotStudyConfig, explored: dict) -> dict:
+def plan_control_checks(cfg: RobotStudyConfig, layout, explored: dict) -> dict:
     """The positive controls' checks of the arms in the study, by summary key: the own-goal sources vs random
-    weights (``own_goal_starts`` starts) and the planner's own reach rate from the same starts."""
+    weights (``own_goal_starts`` starts) and the planner's own reach rate from the same starts (``layout``:
+    ``cfg.arena``, resolved)."""
     out = {}
     if "own_goal_source" in cfg.strategies:
         out["own_goal_check"] = plan_source_check(explored["weights_own_goal"], list(cfg.targets), arena=cfg.arena,
                                                   n_starts=cfg.own_goal_starts, horizon_s=cfg.source_horizon_s,
-                                                  seed=cfg.seed, env_kwargs=_env_kwargs(cfg))
+                                                  seed=cfg.seed, env_kwargs=_env_kwargs(cfg), layout=layout)
     if "planner_advice" in cfg.strategies:
         out["planner_check"] = plan_planner_check(list(cfg.targets), arena=cfg.arena, n_starts=cfg.own_goal_starts,
                                                   horizon_s=cfg.source_horizon_s, seed=cfg.seed,
@@ -96,4 +98,4 @@ def plan_checks(cfg: RobotStudyConfig, layout, explored: dict, names) -> StudyCh
     """The study's checks after its exploration: the discovered sources' and the positive controls'."""
     # the positive controls need no discovered source
     return StudyChecks(plan_study_source_check(cfg, layout, explored["weights"], names),
-                       plan_control_checks(cfg, explored))
+                       plan_control_checks(cfg, layout, explored))
