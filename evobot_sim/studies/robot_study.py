@@ -166,7 +166,8 @@ def run_robot_study(cfg: RobotStudyConfig, out_dir: str | Path, workers: int = 2
     jobs = plan.targets(explored)
     results = run_jobs(jobs, plan.out, workers=workers, progress=progress, desc="source checks + target runs",
                        backend=backend)
-    replayed = run_jobs(plan.replay(jobs, results), plan.out, workers=1, progress=progress, desc="replay")
+    replayed = run_jobs(plan.replay(jobs, results), plan.out, workers=workers, progress=progress, desc="replay",
+                        backend=backend)
     return plan.finish(explored, jobs, results, replayed, time.perf_counter() - t0, workers, backend)
 
 
