@@ -23,6 +23,10 @@ episodes) and calls :func:`report_progress` as it goes also moves a second bar, 
 hour-long job is not silent (every backend; on Ray the counts go through a small actor).
 Reporting never changes a result.
 
+Time: :func:`run_jobs` can also say where the time went (``times``: one :class:`JobTime` per
+job, its wall and CPU seconds where it ran, zero for a job loaded from the cache).  The
+seconds ride back with the result and are taken off it before it is cached or returned.
+
 Results are identical whatever the backend and the number of workers: every job seeds its
 own generator from its kwargs, jobs never share state, and results are returned in job
 order.  ``tests/test_paper2d_runner.py`` checks 1 vs 2 workers and process vs Ray,
@@ -59,6 +63,7 @@ import io
 import json
 import multiprocessing
 import os
+import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
@@ -71,7 +76,7 @@ from agents.io.atomic import atomic_write_bytes
 
 from evobot_sim.errors import InputError
 
-__all__ = ["Job", "job_key", "code_version", "file_sha256", "run_jobs", "report_progress", "BACKENDS", "ray_available", "single_threaded_blas",
+__all__ = ["Job", "JobTime", "job_key", "code_version", "file_sha256", "run_jobs", "report_progress", "BACKENDS", "ray_available", "single_threaded_blas",
            "ray_session"]
 
 BACKENDS = ("process", "ray")
@@ -161,8 +166,23 @@ def _load(path: Path) -> dict | None:
         return None
 
 
+_SECONDS = "__job_seconds__"  # the key a result carries its job's (wall, CPU) seconds under, back to run_jobs
+
+
+@dataclass(frozen=True)
+class JobTime:
+    """A job's seconds where it ran (wall and CPU; both 0 when it came from the cache)."""
+
+    label: str
+    wall_s: float
+    cpu_s: float
+    cached: bool
+
+
 def _call(job: Job) -> dict:
-    return job.fn(**job.kwargs)
+    t, c = time.perf_counter(), time.process_time()
+    res = job.fn(**job.kwargs)
+    return {**res, _SECONDS: [time.perf_counter() - t, time.process_time() - c]}
 
 
 def ray_available() -> bool:
@@ -321,7 +341,7 @@ def ray_session(backend: str, address: str | None, workers: int):
 
 def run_jobs(jobs: list[Job], folder: str | Path | None = None, workers: int = 2,
              progress: bool = True, desc: str = "jobs", backend: str = "process", unit: str = "units",
-             ray_address: str | None = None) -> list[dict]:
+             ray_address: str | None = None, times: list[JobTime] | None = None) -> list[dict]:
     """Run ``jobs`` (resuming from ``folder/jobs`` if given) and return their results in order.
 
     Jobs are submitted in list order (put the longest first).  ``unit`` names what the
@@ -329,7 +349,7 @@ def run_jobs(jobs: list[Job], folder: str | Path | None = None, workers: int = 2
     job to do) they run in this process; every job runs with one BLAS thread
     (:func:`single_threaded_blas`), wherever it runs.  ``ray_address`` (``backend="ray"``
     only): the cluster to run on (see :mod:`evobot_sim.ray_backend`); None: ``RAY_ADDRESS``,
-    else a private local Ray.
+    else a private local Ray.  ``times``: a list that gets one :class:`JobTime` per job, in job order.
     """
     global _PROGRESS
     if workers < 1:
@@ -352,7 +372,10 @@ def run_jobs(jobs: list[Job], folder: str | Path | None = None, workers: int = 2
                       leave=False, position=1)
                  if progress and units else None)
 
+    seconds: dict[int, list] = {}
+
     def finish(i: int, res: dict) -> None:
+        seconds[i] = res.pop(_SECONDS, [0.0, 0.0])
         results[i] = res
         if cache is not None:
             _save(cache / f"{job_key(jobs[i])}.npz", res)
@@ -373,4 +396,7 @@ def run_jobs(jobs: list[Job], folder: str | Path | None = None, workers: int = 2
     if units_bar is not None:
         units_bar.close()
     bar.close()
+    if times is not None:
+        times += [JobTime(job.label, *map(float, seconds.get(i, [0.0, 0.0])), i not in seconds)
+                  for i, job in enumerate(jobs)]
     return results  # type: ignore[return-value]

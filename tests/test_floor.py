@@ -9,7 +9,7 @@ import pytest
 
 from evobot_sim.errors import InputError
 from evobot_sim.robot.drive import ControlStepper
-from evobot_sim.robot.floor import floor_report, raw_loop, raw_rate
+from evobot_sim.robot.floor import floor_report, physics_stages, raw_loop, raw_rate
 from evobot_sim.robot.world import World
 
 
@@ -88,3 +88,13 @@ def test_floor_report_arithmetic_and_line():
     for bad in [(-1, 2, 1.0, 1.0), (1, 0, 1.0, 1.0), (1, 1, 1.0, 0.0)]:
         with pytest.raises(InputError):
             floor_report(*bad)
+
+
+def test_physics_stages_split_each_stage_into_its_physics_at_the_raw_rate_and_the_rest():
+    st = physics_stages({"exploration": (30.0, 2000), "target runs": (50.0, 3000), "report": (4.0, 0)}, rate=250.0)
+    assert st == pytest.approx({"physics": 20.0, "exploration beyond physics": 22.0,
+                                "target runs beyond physics": 38.0, "report": 4.0})
+    out, line = floor_report(5000, 2, 50.0, 250.0, stages=st)  # 2 x 50 s of workers: 84 s in stages
+    assert out["stages_s"]["pool overhead"] == pytest.approx(16.0) and "physics 20.0 s (20 %)" in line
+    with pytest.raises(InputError):
+        physics_stages({}, rate=0.0)

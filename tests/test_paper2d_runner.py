@@ -83,3 +83,24 @@ def test_episode_progress_reaches_every_job_unit_and_changes_nothing(jobs, seria
     assert final["t (units)"] == (40, 40) and final["t"] == (4, 4)  # 4 jobs x 10 episodes
     assert_same(serial, res)
     assert runner._PROGRESS is None  # nothing left listening after the run
+
+
+def _slow_square(x: int) -> dict:
+    return {"y": np.array([x * x])}
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_every_job_says_its_seconds_and_a_cached_job_none_without_changing_its_result(tmp_path, workers):
+    from evobot_sim.runner import Job, JobTime
+
+    jobs = [Job(_slow_square, {"x": k}, f"sq{k}") for k in range(3)]
+    times: list[JobTime] = []
+    first = run_jobs(jobs, tmp_path, workers=workers, progress=False, times=times)
+    assert [t.label for t in times] == ["sq0", "sq1", "sq2"] and not any(t.cached for t in times)
+    assert all(t.wall_s > 0 and t.cpu_s >= 0 for t in times)
+    assert [set(r) for r in first] == [{"y"}] * 3  # the seconds are not part of the result...
+    again: list[JobTime] = []
+    cached = run_jobs(jobs, tmp_path, workers=workers, progress=False, times=again)
+    assert [set(r) for r in cached] == [{"y"}] * 3  # ... nor of what the cache holds
+    assert [(t.cached, t.wall_s, t.cpu_s) for t in again] == [(True, 0.0, 0.0)] * 3
+    assert [int(r["y"][0]) for r in cached] == [0, 1, 4]

@@ -50,6 +50,13 @@ def test_grid_writes_one_row_per_cell_strategy_and_target(grid):
 
 def test_each_cell_has_its_own_representation_kb_and_source_check(grid):
     out, s = grid
+    # the physics floor's steps: each cell's exploration and every target run (their whole budget), plus
+    # the source checks' episodes (at least one step each, at most the horizon)
+    c = TINY.study(*TINY.cells[0])
+    n_cells, n_runs = len(TINY.cells), len(TINY.strategies) * TINY.runs * len(TINY.targets)
+    fixed = n_cells * (c.steps(c.explore_s) + n_runs * c.steps(c.run_s))
+    episodes = sum(2 * TINY.source_starts * len(src["tasks"]) for src in s["source_check"].values())
+    assert fixed + episodes <= s["control_steps"] <= fixed + episodes * c.steps(c.source_horizon_s)
     for rep in TINY.representations:
         cell = out / "cells" / f"evobot_open-{rep}"
         kb = KnowledgeBase.load(cell / "knowledge_base.npz")

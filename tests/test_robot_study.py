@@ -50,6 +50,10 @@ def test_study_discovers_tasks_builds_a_kb_and_writes_the_report(study):
 
 def test_study_counts_the_control_steps_its_physics_floor_is_made_of(study):
     out, s = study
+    # where the time went: every stage's seconds where it ran, and the stages' steps are the floor's steps
+    assert list(s["stages"]) == ["exploration", "checks", "target runs", "replay", "knowledge base", "arena check"]
+    assert sum(n for _, n in s["stages"].values()) == s["control_steps"]
+    assert all(sec > 0 for sec, _ in s["stages"].values())
     runs = np.genfromtxt(out / "runs.csv", delimiter=",", names=True, dtype=None, encoding=None)
     explore = int(round(TINY.explore_s * TINY.control_hz))
     checks = s["control_steps"] - explore - int(runs["steps"].sum())

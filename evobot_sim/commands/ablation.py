@@ -61,6 +61,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from evobot_sim.robot.floor import measured_floor
     from evobot_sim.studies.ablation import AblationConfig, run_ablation
     from evobot_sim.runner import ray_session
 
@@ -85,11 +86,13 @@ def run(args) -> int:
         raise InputError(f"--explore-s must be positive, got {cfg.explore_s}")
     with ray_session(args.backend, args.ray_address, args.workers):
         summary = run_ablation(cfg, args.out, workers=args.workers, progress=not args.no_progress, backend=args.backend)
+    floor, floor_line = measured_floor(summary["control_steps"], args.workers, summary["wall_time_s"], cfg.physics,
+                                       cfg.arenas[0])
     if args.json:
-        json.dump(summary, sys.stdout, indent=2, default=str)
+        json.dump({**summary, "physics_floor": floor}, sys.stdout, indent=2, default=str)
         print()
         return 0
-    print(f"ablation: {args.out}/ablation.png (+ .csv, summary.json) in {summary['wall_time_s']} s")
+    print(f"ablation: {args.out}/ablation.png (+ .csv, summary.json) in {summary['wall_time_s']} s; {floor_line}")
     for a, chk in summary["arena_check"].items():
         print(f"  arena {a}: {chk['line']}")
     for cell, src in summary["source_check"].items():

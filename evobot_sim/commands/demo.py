@@ -237,13 +237,21 @@ def _run(args) -> int:
 
 def physics_floor(summaries: dict, configs: dict, workers: int, wall_s: float) -> tuple[dict, str]:
     """The run's wall time against its physics floor: the machine's raw control-step rate is measured now,
-    on the same arena and physics profile, for 2 s (so a slower machine's wall time can be read)."""
-    from evobot_sim.robot.floor import floor_report, raw_rate
+    on the same arena and physics profile, for 2 s (so a slower machine's wall time can be read); and where
+    the workers' time went, by stage (the studies' ``stages``: physics at that rate, the rest of each stage,
+    and the pool overhead that is left)."""
+    from evobot_sim.robot.floor import floor_report, physics_stages, raw_rate
 
     cfg = next(iter(configs.values()))
     rate = raw_rate(cfg.physics, seconds=2.0, arena=cfg.arena).rate
     steps = sum(int(s.get("control_steps", 0)) for s in summaries.values())
-    return floor_report(steps, workers, wall_s, rate)
+    stages: dict[str, list] = {}  # every study's stages, summed: [seconds, control steps]
+    for s in summaries.values():
+        for name, (seconds, n) in s.get("stages", {}).items():
+            stages.setdefault(name, [0.0, 0])
+            stages[name][0] += seconds
+            stages[name][1] += n
+    return floor_report(steps, workers, wall_s, rate, stages=physics_stages(stages, rate))
 
 
 def _ci(hw) -> str:

@@ -35,6 +35,7 @@ def register(sub) -> None:
 def run(args) -> int:
     from dataclasses import replace
 
+    from evobot_sim.robot.floor import measured_floor
     from evobot_sim.studies.source_grid import SourceGridConfig, run_source_grid
 
     cfg = replace(SourceGridConfig(), seeds=tuple(range(args.seeds)), starts=args.starts, horizon_s=args.horizon_s,
@@ -43,11 +44,13 @@ def run(args) -> int:
                                               ("explore_s", args.explore_s), ("fqi_gammas", args.fqi_gammas))
                      if v is not None})
     s = run_source_grid(cfg, args.out, workers=args.workers, progress=not args.no_progress)
+    floor, floor_line = measured_floor(s["control_steps"], args.workers, s["wall_time_s"], cfg.cells()[0].physics,
+                                       cfg.arena)
     if args.json:
-        json.dump(s, sys.stdout, indent=2, default=str)
+        json.dump({**s, "physics_floor": floor}, sys.stdout, indent=2, default=str)
         print()
         return 0
-    print(f"source grid: {args.out}/source_grid.csv in {s['wall_time_s']} s")
+    print(f"source grid: {args.out}/source_grid.csv in {s['wall_time_s']} s; {floor_line}")
     for r in s["rows"]:
         if r.get("checked", True):
             print(f"  {r['learner']:6s} γ {r['source_gamma']:g} {r['representation']:10s} {r['explore_s']:6.0f} s seed {r['seed']} {r['source']}: "

@@ -16,7 +16,8 @@ as the runs do.
 :func:`raw_rate` returns control steps per second of the clock given (wall clock by
 default: the floor is for a wall time); :func:`floor_report` turns a run's control
 steps, workers, wall time and that rate into the multiple, a summary dict and one line
-to print.
+to print; :func:`physics_stages` splits a run's stages (seconds and control steps each) into
+their physics at that rate and the rest.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ import numpy as np
 
 from evobot_sim.errors import InputError
 
-__all__ = ["RawRate", "raw_loop", "raw_rate", "floor_report"]
+__all__ = ["RawRate", "raw_loop", "raw_rate", "floor_report", "measured_floor", "physics_stages"]
 
 
 @dataclass(frozen=True)
@@ -96,8 +97,9 @@ def floor_report(control_steps: int, workers: int, wall_s: float, rate: float,
     """A run's wall time against its physics floor ``control_steps / (workers x rate)``.
 
     ``stages``: optional seconds per stage summed over the workers (e.g. physics, EKF,
-    sensors, features, learning, advice, checks); what ``workers x wall_s`` leaves
-    over is reported as ``pool overhead``.  Returns the summary dict (keys
+    sensors, features, learning, advice, checks; :func:`physics_stages`); what ``workers x wall_s``
+    leaves over is reported as ``pool overhead``: workers idle while a pool's last jobs run, the work
+    done in the calling process between pools (the report, ...), process start-up.  Returns the summary dict (keys
     ``control_steps``, ``workers``, ``raw_steps_per_s``, ``floor_s``, ``wall_s``,
     ``floor_multiple`` and, with stages, ``stages_s``) and one line to print.
     """
@@ -117,3 +119,26 @@ def floor_report(control_steps: int, workers: int, wall_s: float, rate: float,
         busy = workers * wall_s
         line += "; " + ", ".join(f"{k} {v:.1f} s ({100 * v / busy:.0f} %)" for k, v in st.items())
     return out, line
+
+
+def physics_stages(stages: Mapping[str, tuple[float, int]], rate: float) -> dict[str, float]:
+    """A run's stages, ``{name: (seconds, control steps)}`` summed over its workers, as seconds: first
+    ``physics``, every stage's control steps at the raw ``rate``, then each stage's seconds beyond its physics
+    (e.g. the target runs' env overhead, learning and advice), for :func:`floor_report`'s ``stages``.
+
+    The rate is measured once, in the calling process; a stage whose jobs ran faster than the raw loop did
+    (a quieter moment on a shared machine) shows a negative rest.
+    """
+    if not rate > 0:
+        raise InputError(f"physics_stages needs a raw rate > 0, got {rate!r}")
+    out = {"physics": sum(steps for _, steps in stages.values()) / rate}
+    for name, (seconds, steps) in stages.items():
+        out[f"{name} beyond physics" if steps else name] = seconds - steps / rate
+    return out
+
+
+def measured_floor(control_steps: int, workers: int, wall_s: float, physics: str, arena="evobot",
+                   seconds: float = 2.0) -> tuple[dict, str]:
+    """:func:`floor_report` of a run that just ended, at the raw rate measured now (:func:`raw_rate`, ``seconds``
+    of wall clock on the run's arena and physics profile)."""
+    return floor_report(control_steps, workers, wall_s, raw_rate(physics, seconds=seconds, arena=arena).rate)

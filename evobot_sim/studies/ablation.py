@@ -157,7 +157,7 @@ def run_ablation(cfg: AblationConfig, out_dir: str | Path, workers: int = 2, pro
     explored = dict(zip(cfg.cells, explored))
 
     # 3. the knowledge base of each cell (Algorithm 1 on its source tasks) and its source-policy check
-    jobs, names_of, source = [], {}, {}
+    jobs, names_of, source, check_steps = [], {}, {}, 0
     for c in cfg.cells:
         rep, arena = c
         s, e = studies[c], explored[c]
@@ -177,6 +177,7 @@ def run_ablation(cfg: AblationConfig, out_dir: str | Path, workers: int = 2, pro
             jobs += plan_target_jobs(s, s.strategies, kbs, names)
         res = run_study_source_check(s, layouts[arena], W, names, workers, progress, out, backend=backend)
         if res is not None:
+            check_steps += sum(int(e[7]) for e in res["episodes"])  # the episodes' control steps
             write_source_report(res, cell_dir)
             source[c] = {"verdict": res["verdict"], "transfer_evaluable": res["transfer_evaluable"],
                          "tasks": {n: {"stored_reach": t["stored"]["reach_rate"], "random_reach": t["random"]["reach_rate"],
@@ -192,7 +193,10 @@ def run_ablation(cfg: AblationConfig, out_dir: str | Path, workers: int = 2, pro
 
     # 5. report
     summary = _report(cfg, out, studies, jobs, results, source, arena_check, names_of)
-    summary.update({"wall_time_s": round(time.perf_counter() - t0, 2), "workers": workers, "backend": backend})
+    steps = (sum(int(e["steps"]) for e in explored.values()) + check_steps
+             + sum(int(np.sum(r["steps"])) for r in results))  # every control step of physics the grid ran
+    summary.update({"wall_time_s": round(time.perf_counter() - t0, 2), "workers": workers, "backend": backend,
+                    "control_steps": steps})
     write_summary(out, summary)
     return summary
 

@@ -58,7 +58,7 @@ from arena.layout_types import Layout
 from evobot_sim.results import write_files
 from evobot_sim.robot.features import load_robot_kb, robot_spec
 from evobot_sim.robot.world import resolve_layout
-from evobot_sim.runner import Job, run_jobs
+from evobot_sim.runner import Job, JobTime, run_jobs
 from evobot_sim.studies.arena_check import close_share
 from evobot_sim.studies.replay import plan_replay
 from evobot_sim.studies.robot_config import DEFAULT_STRATEGIES, SOURCE_LEARNERS, STRATEGIES, RobotStudyConfig
@@ -121,10 +121,11 @@ class StudyPlan:
         panel = (self.out / "knowledge_base.npz", self.out / "source_weights.npz")
         return plan_replay(self.cfg, som, panel if len(self.names) and not self.kb.is_empty else None)
 
-    def finish(self, explored: dict, jobs: list[Job], results: list[dict], replayed: list[dict], wall_s: float,
-               workers: int, backend: str) -> dict:
+    def finish(self, explored: dict, jobs: list[Job], results: list[dict], replayed: list[dict],
+               times: list[JobTime], wall_s: float, workers: int, backend: str) -> dict:
         """The checks' results and the arena check, then the report and ``summary.json``; returns the summary
-        (``jobs``/``results``: :meth:`targets`'s; ``replayed``: :meth:`replay`'s)."""
+        (``jobs``/``results``: :meth:`targets`'s; ``replayed``: :meth:`replay`'s; ``times``: every job's, in the
+        order they ran: the exploration, :meth:`targets`'s, the replay)."""
         # the report draws with matplotlib: imported when it is written, not with the study (evobot_sim.commands)
         from evobot_sim.studies.report import write_report
 
@@ -135,7 +136,10 @@ class StudyPlan:
                  "kb_build_s": round(self.t_kb, 2), "workers": workers, "backend": backend, "kb_in": self.kb_in,
                  "skipped_arms": dict(self.skipped), "control_steps": control_steps_of(explored, results)}
         checked = self.checks.results(results[:n])
+        t = time.perf_counter()
         arena = close_share(self.layout, n_poses=cfg.arena_poses, seed=cfg.seed)
+        facts["stages"] = stages(explored, results, n, times, {"knowledge base": self.t_kb,
+                                                               "arena check": time.perf_counter() - t})
         return write_report(cfg, self.out, self.layout, self.names, explored, self.kb, jobs[n:], results[n:], arena,
                             checked, replayed[0] if replayed else None, facts)
 
@@ -160,15 +164,15 @@ def run_robot_study(cfg: RobotStudyConfig, out_dir: str | Path, workers: int = 2
                     kb_in: str | Path | None = None, backend: str = "process") -> dict:
     """Run the study; write the report into ``out_dir``; return the JSON summary."""
     t0 = time.perf_counter()
-    plan = plan_study(cfg, out_dir, kb_in)
+    plan, times = plan_study(cfg, out_dir, kb_in), []
     explore = plan.exploration()
-    (explored,) = run_jobs([explore], plan.out, workers=1, progress=progress, desc="exploration")
+    (explored,) = run_jobs([explore], plan.out, workers=1, progress=progress, desc="exploration", times=times)
     jobs = plan.targets(explored)
     results = run_jobs(jobs, plan.out, workers=workers, progress=progress, desc="source checks + target runs",
-                       backend=backend)
+                       backend=backend, times=times)
     replayed = run_jobs(plan.replay(jobs, results), plan.out, workers=workers, progress=progress, desc="replay",
-                        backend=backend)
-    return plan.finish(explored, jobs, results, replayed, time.perf_counter() - t0, workers, backend)
+                        backend=backend, times=times)
+    return plan.finish(explored, jobs, results, replayed, times, time.perf_counter() - t0, workers, backend)
 
 
 def run_robot_studies(plans: list[StudyPlan], folder: str | Path, workers: int = 2, progress: bool = True,
@@ -180,18 +184,19 @@ def run_robot_studies(plans: list[StudyPlan], folder: str | Path, workers: int =
     cached in ``folder/jobs``; pooling keeps both cores busy while one study's exploration
     would run alone.  Every summary's ``wall_time_s`` is the whole pooled run's.
     """
-    t0 = time.perf_counter()
+    t0, t_ex, t_jobs, t_rep = time.perf_counter(), [], [], []
     explored = run_jobs([p.exploration() for p in plans], folder, workers=workers, progress=progress,
-                        desc="explorations", backend=backend)
+                        desc="explorations", backend=backend, times=t_ex)
     jobs = [p.targets(e) for p, e in zip(plans, explored)]
     results = _split(run_jobs([j for js in jobs for j in js], folder, workers=workers, progress=progress,
-                              desc="source checks + target runs", backend=backend), jobs)
+                              desc="source checks + target runs", backend=backend, times=t_jobs), jobs)
     replays = [p.replay(js, res) for p, js, res in zip(plans, jobs, results)]
     replayed = _split(run_jobs([j for js in replays for j in js], folder, workers=workers, progress=progress,
-                               desc="replays", backend=backend), replays)
+                               desc="replays", backend=backend, times=t_rep), replays)
+    times = [[a, *b, *c] for a, b, c in zip(t_ex, _split(t_jobs, jobs), _split(t_rep, replays))]
     wall = time.perf_counter() - t0
-    return [p.finish(e, js, res, rep, wall, workers, backend)
-            for p, e, js, res, rep in zip(plans, explored, jobs, results, replayed)]
+    return [p.finish(e, js, res, rep, ts, wall, workers, backend)
+            for p, e, js, res, rep, ts in zip(plans, explored, jobs, results, replayed, times)]
 
 
 def _split(flat: list, groups: list[list]) -> list[list]:
@@ -201,6 +206,26 @@ def _split(flat: list, groups: list[list]) -> list[list]:
         out.append(flat[k:k + len(g)])
         k += len(g)
     return out
+
+
+def stages(explored: dict, results: list[dict], n_checks: int, times: list[JobTime], here: dict) -> dict:
+    """Where a study's time went, by stage: ``[seconds, control steps]`` of its jobs where they ran (the
+    exploration, the checks, the target runs, the replay; 0 s for a job from the cache), then the seconds of
+    the work done ``here`` in this process (no physics steps counted there).  A command that knows the machine's
+    raw rate splits each stage's physics from the rest (:func:`evobot_sim.robot.floor.floor_report`)."""
+    k = 1 + len(results)  # times: the exploration, then the checks' and target runs' jobs, then the replay
+
+    def steps(rs) -> int:
+        return sum(int(np.sum(r["steps"])) for r in rs if "steps" in r)
+
+    def wall(ts) -> float:
+        return round(sum(t.wall_s for t in ts), 3)
+
+    out = {"exploration": [wall(times[:1]), int(explored["steps"])],
+           "checks": [wall(times[1:1 + n_checks]), steps(results[:n_checks])],
+           "target runs": [wall(times[1 + n_checks:k]), steps(results[n_checks:])],
+           "replay": [wall(times[k:]), 0]}
+    return {**out, **{name: [round(s, 3), 0] for name, s in here.items()}}
 
 
 def control_steps_of(explored: dict, results: list[dict]) -> int:

@@ -115,7 +115,8 @@ def run_source_grid(cfg: SourceGridConfig, out_dir, workers: int = 2, progress: 
     header = ["learner", "source_gamma", "representation", "explore_s", "seed", "source", "goal_steps", "stored_reach", "random_reach",
               "reach_diff", "ci_lo", "ci_hi", "beats_random", "stored_held", "random_held", "learn_s", "explore_wall_s"]
     write_csv(out / "source_grid.csv", header, rows)
+    steps = sum(int(e["steps"]) for e in explored) + sum(int(np.sum(r["steps"])) for r in flat)
     result = {"study": "source_grid", "config": cfg.to_dict(), "rows": summary, "versions": versions(),
-              "wall_time_s": round(time.perf_counter() - t0, 1)}
+              "wall_time_s": round(time.perf_counter() - t0, 1), "control_steps": steps}
     write_summary(out, result)
     return result
