@@ -77,3 +77,19 @@ def test_the_pursuit_turns_toward_the_path_and_respects_the_safe_actions():
     assert pl.act((x, y, -math.pi / 2)) in (3, 4)  # facing away: spin
     only_right = np.array([False, False, True, False, True])
     assert pl.act((x, y, math.pi / 2 - 0.3), only_right) in (2, 4)
+
+
+@pytest.mark.parametrize("name", ["evobot", "evobot_open"])
+def test_the_grids_edge_costs_at_once_are_the_neighbours_costs_bit_for_bit(name):
+    from evobot_sim.robot.planner import _MOVES, _edge_costs
+
+    grid = OccupancyGrid(load_layout(name), RobotModel.load())
+    want = np.full((len(_MOVES), grid.nx, grid.ny), np.inf)
+    for i in range(grid.nx):
+        for j in range(grid.ny):
+            if not grid.occupied[i, j]:
+                for (a, b), cost in grid.neighbours((i, j)):
+                    want[_MOVES.index((a - i, b - j)), i, j] = cost
+    got = _edge_costs(grid)
+    assert got.tobytes() == want.tobytes()
+    assert np.isfinite(got).sum() > 0.5 * got.size and not np.isfinite(got[:, grid.occupied]).any()

@@ -176,14 +176,24 @@ class GoalField:
 
 
 def _edge_costs(grid: OccupancyGrid) -> np.ndarray:
-    """(8, nx, ny): the cost of each move of :data:`_MOVES` out of every cell, as :meth:`OccupancyGrid.neighbours`."""
-    out = np.full((len(_MOVES), grid.nx, grid.ny), np.inf)
-    for i in range(grid.nx):
-        for j in range(grid.ny):
-            if grid.occupied[i, j]:
-                continue
-            for (a, b), cost in grid.neighbours((i, j)):
-                out[_MOVES.index((a - i, b - j)), i, j] = cost
+    """(8, nx, ny): the cost of each move of :data:`_MOVES` out of every cell, as :meth:`OccupancyGrid.neighbours`
+    gives it (the same arithmetic, a whole grid at once; inf where the move is not allowed)."""
+    nx, ny, occ, w = grid.nx, grid.ny, grid.occupied, grid.weight
+    pad = np.ones((nx + 2, ny + 2), bool)  # outside the grid: occupied
+    pad[1:-1, 1:-1] = occ
+    wpad = np.zeros((nx + 2, ny + 2))
+    wpad[1:-1, 1:-1] = w
+
+    def shifted(a, di, dj):  # a[i + di, j + dj] for every cell (i, j)
+        return a[1 + di:1 + di + nx, 1 + dj:1 + dj + ny]
+
+    out = np.full((len(_MOVES), nx, ny), np.inf)
+    for m, (di, dj) in enumerate(_MOVES):
+        ok = ~occ & ~shifted(pad, di, dj)
+        if di and dj:
+            ok &= ~shifted(pad, di, 0) & ~shifted(pad, 0, dj)  # no corner cutting
+        step = grid.resolution * (math.sqrt(2.0) if di and dj else 1.0)
+        out[m][ok] = (step * 0.5 * (w + shifted(wpad, di, dj)))[ok]
     return out
 
 
