@@ -21,6 +21,9 @@ and :func:`evobot_sim.paper2d.fast_sfql.learn_compiled_sfql`.  Its numpy referen
 ``--strategy ppr`` (figure 5's baseline): PRQ-learning's π-reuse
 (:class:`~agents.exploration.policy_reuse.PolicyReuse`, the paper's ψ = 1, ν = 0.95, τ0 = 0, Δτ = 0.05)
 over a library of four seeded random weight vectors.
+
+``--parts``: the compiled step part by part beside a minimal compiled Q(λ) step
+(:mod:`evobot_sim.commands.bench_kernel_parts`).
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ import time
 
 import numpy as np
 
+from evobot_sim.commands.bench_kernel_parts import run_parts
 from evobot_sim.errors import InputError
 
 GOAL = 30.0
@@ -45,6 +49,8 @@ def register_bench(sub) -> None:
     p.add_argument("--strategy", choices=("epsilon_greedy", "som_advice", "ppr", "sfql"), default="epsilon_greedy")
     p.add_argument("--repeat", type=int, default=2, help="best of this many interleaved rounds")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--parts", action="store_true",
+                   help="time the compiled step part by part beside a minimal Q(lambda) step (eps-greedy job)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run)
 
@@ -124,6 +130,10 @@ def run(args) -> int:
             raise InputError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     if not 0.0 <= args.epsilon <= 1.0:
         raise InputError(f"--epsilon must lie in [0, 1], got {args.epsilon}")
+    if args.parts:
+        if args.strategy != "epsilon_greedy":
+            raise InputError("--parts times the eps-greedy job (its advice row is SOM advice at eps = 1)")
+        return run_parts(args)
     warm = type(args)(**{**vars(args), "episodes": 1, "max_steps": 5})
     _job(warm, "numba")  # compile or load the cached kernels: not timed
     best = {"numpy": np.inf, "numba": np.inf}
