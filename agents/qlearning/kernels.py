@@ -52,10 +52,16 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["TRACE_FLOOR", "SparseTraces", "clear_traces_of", "decay_trace", "drop_trace", "greedy_batch", "q_active", "qlambda_step", "set_trace", "traces_clear"]
+__all__ = ["TRACE_FLOOR", "leaf", "SparseTraces", "clear_traces_of", "decay_trace", "drop_trace", "greedy_batch", "q_active", "qlambda_step", "set_trace", "traces_clear"]
 
 #: traces at or below this are set to exactly 0 (dropped); see the module docstring
 TRACE_FLOOR = 1e-30
+
+#: The decorator of a compiled *leaf*: a kernel that allocates nothing, compiled without numba's
+#: reference counting, so its array arguments are borrowed from the caller.  A call then costs
+#: no pair of atomic count updates per array argument — in a step called once per agent, with
+#: ten or more arrays, those cost several times the arithmetic.  The arithmetic is unchanged.
+leaf = njit(cache=True, _nrt=False)
 
 
 class SparseTraces:
@@ -80,7 +86,7 @@ class SparseTraces:
         return E.reshape(n_actions, n_features)
 
 
-@njit(cache=True)
+@leaf
 def traces_clear(slot, idx, n, mask):
     """e ← 0 for the agents in ``mask`` (episode start, terminal step, Watkins' cut)."""
     for b in range(n.shape[0]):
@@ -90,7 +96,7 @@ def traces_clear(slot, idx, n, mask):
             n[b] = 0
 
 
-@njit(cache=True)
+@leaf
 def clear_traces_of(slot, idx, n, b):
     """Empty agent ``b``'s sparse trace list (every entry's slot back to -1)."""
     for s in range(n[b]):
@@ -174,7 +180,7 @@ def decay_trace(b, s, decay, trace_floor, slot, idx, val, n):
         val[b, s] = v
 
 
-@njit(cache=True)
+@leaf
 def drop_trace(b, s, slot, idx, val, n):
     """Remove entry ``s`` of agent ``b``'s sparse trace list (swap with the last entry; ``slot`` maps back)."""
     last = n[b] - 1
@@ -187,7 +193,7 @@ def drop_trace(b, s, slot, idx, val, n):
     n[b] = last
 
 
-@njit(cache=True)
+@leaf
 def qlambda_step(W, b, a, act, n_act, q_s, q_next, reward, terminal, alpha, gamma, gl, cut_traces, step_cap,
                  accumulating, trace_floor, slot, idx, val, n):
     """One Q(λ) update of agent ``b`` (W (B, A, F), sparse traces); returns δ.

@@ -30,7 +30,7 @@ from numba import njit
 from agents.episodes import EpisodeLog
 from agents.exploration.strategies import ADVICE, GREEDY, RANDOM, REUSE, EpsilonGreedy, SOMAdvice, ZeroTieSOMAdvice
 from agents.exploration.policy_reuse import PolicyReuse
-from agents.qlearning.kernels import TRACE_FLOOR, SparseTraces, greedy_batch, q_active, qlambda_step
+from agents.qlearning.kernels import TRACE_FLOOR, SparseTraces, greedy_batch, leaf, q_active, qlambda_step
 from agents.qlearning.qlambda import DivergenceError
 
 from evobot_sim.paper2d.nav import EndMask
@@ -57,7 +57,7 @@ def compilable_strategy(strategy) -> int | None:
     return None
 
 
-@njit(cache=True, inline="always")  # a hot-loop helper: inlined, not called
+@leaf
 def account_step(b, r, active, reach, gamma, max_steps, ret, disc, disc_k, n_steps, goal, ended):
     """Agent b's step in the episode statistics of :func:`agents.episodes.learn`; True if its episode ended."""
     r = r if active else 0.0
@@ -83,7 +83,7 @@ def epsilon_greedy_draws(rng, eps, A, a_greedy, action, src):
     choose_where(u, eps, ri, 1, a_greedy, action, src)
 
 
-@njit(cache=True, inline="always")  # a hot-loop helper: inlined, not called
+@leaf
 def choose_where(u, eps, alt, alt_src, a_greedy, action, src):
     """``action`` ← ``alt`` where u < ε (``src`` = ``alt_src``: 1 random, 2 advice) else the greedy one (``src`` 0)."""
     for b in range(u.shape[0]):
@@ -95,7 +95,7 @@ def choose_where(u, eps, alt, alt_src, a_greedy, action, src):
             src[b] = 0
 
 
-@njit(cache=True, inline="always")  # a hot-loop helper: inlined, not called
+@leaf
 def shift_next(na_s, act_s, na_n, act_n):
     """s ← s′: every agent's active features of the next state become the current ones."""
     for b in range(na_s.shape[0]):
