@@ -29,7 +29,8 @@ from evobot_sim.paper2d.nav import EndMask, GoalNav
 from evobot_sim.paper2d.config import BATCHED, LOGGED, STRATEGIES, Paper2DConfig
 from evobot_sim.paper2d.study import _sequence_job, discover_tasks
 from evobot_sim.paper2d.world import KinematicWorld2D
-from evobot_sim.paper2d.world_kernel import WorldArrays, active_features, evaluate_greedy_compiled, world_step
+from evobot_sim.paper2d.greedy_rollouts import evaluate_greedy_compiled
+from evobot_sim.paper2d.world_kernel import WorldArrays, active_features, world_step
 
 #: small and seeded; a 20-iteration GSOM keeps the knowledge-base training (not under test) cheap
 TINY = Paper2DConfig(runs=2, runs_per_job=2, episodes=3, max_steps=120, eval_starts=5, eval_horizon=20, order="paper",

@@ -75,7 +75,8 @@ def run_parts(args) -> int:
     from agents.qlearning.kernels import TRACE_FLOOR, SparseTraces
     from evobot_sim.paper2d import kernel_parts as kp
     from evobot_sim.paper2d.study import _RandomMap
-    from evobot_sim.paper2d.world_kernel import WorldArrays, evaluate_greedy_compiled
+    from evobot_sim.paper2d.greedy_rollouts import evaluate_greedy_compiled
+    from evobot_sim.paper2d.world_kernel import WorldArrays
 
     c, world, spec, P, env, learner, rng = _setup(args)
     rec = kp.record_steps(env, learner, args.epsilon, args.episodes, rng, args.max_steps)

@@ -2,7 +2,7 @@
 
 :func:`evaluate_gpi_compiled` is :func:`~evobot_sim.paper2d.sfql.evaluate_gpi` number for
 number — the paper's protocol (random starts × a horizon, greedy, "contains" goals) of the
-policy argmax_a max_j W_j[a]·φ(s) — as :func:`~evobot_sim.paper2d.world_kernel.evaluate_greedy_compiled`
+policy argmax_a max_j W_j[a]·φ(s) — as :func:`~evobot_sim.paper2d.greedy_rollouts.evaluate_greedy_compiled`
 is the world's greedy evaluation: the Q rows and the tabulated stimulus rows come from the
 reference's own :class:`~evobot_sim.paper2d.world._SparseLinearQ` (of all R·J weight
 matrices), Q_j is summed in the reference's order and the max over j taken per action as

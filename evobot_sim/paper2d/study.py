@@ -126,7 +126,7 @@ class DeferredEvaluation(BatchedEvaluation):
     def _evaluate(self, W: np.ndarray, targets: np.ndarray) -> np.ndarray:
         evaluate = self.world.evaluate_greedy
         if self.c.engine == "numba" and not len(self.world.box_lo):  # the same numbers, compiled
-            from evobot_sim.paper2d.world_kernel import evaluate_greedy_compiled
+            from evobot_sim.paper2d.greedy_rollouts import evaluate_greedy_compiled
 
             evaluate = functools.partial(evaluate_greedy_compiled, self.world)
         return evaluate(W, self.spec, targets, self.rng, self.c.eval_starts, self.c.eval_horizon)

@@ -22,11 +22,11 @@ import math
 import numpy as np
 from numba import njit
 
-from agents.qlearning.kernels import greedy_batch, leaf
+from agents.qlearning.kernels import leaf
 from evobot_sim.paper2d.world import _SparseLinearQ
 
-__all__ = ["WorldArrays", "active_features", "check_compilable", "evaluate_greedy_compiled", "evaluation_inputs",
-           "rollout_starts", "step_held", "step_live", "world_step"]
+__all__ = ["WorldArrays", "active_features", "check_compilable", "evaluation_inputs", "rollout_starts", "step_live",
+           "world_step"]
 
 
 class WorldArrays:
@@ -150,7 +150,8 @@ def active_features(pos, bits, b, low, scale, top, offset, onehot, n_env, act):
 
 # ---------------------------------------------------------------------- evaluation
 def evaluation_inputs(world, spec, W, patterns, R: int, n_starts: int):
-    """What the compiled evaluations (greedy here, GPI in :mod:`evobot_sim.paper2d.gpi_kernel`) pass their rollouts.
+    """What the compiled evaluations (greedy in :mod:`evobot_sim.paper2d.greedy_rollouts`, GPI in
+    :mod:`evobot_sim.paper2d.gpi_kernel`) pass their rollouts.
 
     ``W`` (M, A, F): the weight rows, R agents' (× J policies for GPI).  Returns ``(q_of,
     features, req, arena)``: the reference's :class:`~evobot_sim.paper2d.world._SparseLinearQ`
@@ -175,157 +176,6 @@ def evaluation_inputs(world, spec, W, patterns, R: int, n_starts: int):
              np.asarray(world.stimulus_radii, np.float64).reshape(-1),
              np.array([world.goal_reward, world.bump_reward, world.step_reward]))
     return q_of, features, req, arena
-
-
-def evaluate_greedy_compiled(world, W, spec, patterns, rng, n_starts: int = 100, horizon: int = 100) -> np.ndarray:
-    """:meth:`KinematicWorld2D.evaluate_greedy` (``match="contains"``, ``mode="paper"``), compiled.
-
-    The same protocol and the same numbers: the Q rows and the tabulated stimulus rows come
-    from the reference's own :class:`~evobot_sim.paper2d.world._SparseLinearQ`, the start
-    points and the tie draws from ``rng`` in the reference's order, and the mean over the
-    starts is numpy's (its pairwise sum).  Layouts with obstacle boxes: use the reference.
-    """
-    W = np.asarray(W, dtype=np.float64)
-    if W.ndim == 2:
-        W = W[None]
-    R = W.shape[0]
-    q_of, feat, req, arena = evaluation_inputs(world, spec, W, patterns, R, n_starts)
-    env_rows = q_of.env_rows if q_of.n_env else np.zeros((1, world.n_actions))
-    ret = _evaluate(q_of.rows, env_rows, q_of.F, q_of.n_env, *feat, req, *arena, R, n_starts, horizon, rng)
-    return ret.reshape(R, n_starts).mean(axis=1)
-
-
-#: the longest cycle of a greedy rollout the evaluation recognises (a stay or bump is a cycle of 1)
-CYCLE = 4
-
-
-@njit(cache=True)
-def _evaluate(rows, env_rows, F, n_env, onehot, low, scale, top, offset, req, moves, free_lo, free_hi, centers, radii,
-              rewards, R, n_starts, horizon, rng):
-    """The rollouts of :func:`evaluate_greedy_compiled`: returns each rollout's return (R·n_starts,).
-
-    Two shortcuts, both exact.  A rollout that stands still (a bump or a stay) is in the same
-    state, so its Q row is kept, not recomputed (:func:`step_held`).  And a greedy rollout
-    back at the very position it had k ≤ :data:`CYCLE` steps ago, after k steps each the unique
-    greedy action (no tie, so no draw decided it), repeats those k steps for ever: once every
-    live rollout is in such a cycle, no row has a tie, nothing is drawn any more, and the rest
-    of the horizon is added in closed form (the cycle's rewards, step by step, in order).
-    """
-    N = R * n_starts
-    A = rows.shape[1]
-    pos, bits, n_req = rollout_starts(N, req, free_lo, free_hi, centers, radii, rng)
-    live = np.arange(N)  # rollouts still running, in the reference's order
-    n_live = N
-    ret = np.zeros(N)
-    q = np.zeros((N, A))
-    acts = np.zeros(N, np.int64)
-    held = np.full(N, -1, np.int64)  # per live row: the action that left it where it was, or -1
-    held_r = np.zeros(N)  # ... and that step's reward
-    act = np.zeros(8, np.int64)
-    # the last CYCLE steps of every rollout (ring t % CYCLE): position before, reward, unique greedy action
-    h_pos = np.zeros((N, CYCLE, 2))
-    h_r = np.zeros((N, CYCLE))
-    h_det = np.zeros((N, CYCLE), np.bool_)
-    period = np.zeros(N, np.int64)
-    for t in range(horizon):
-        if _all_cycling(live, n_live, pos, h_pos, h_det, t, period):
-            for j in range(n_live):  # every later step repeats the cycle
-                i = live[j]
-                k = period[j]
-                for m in range(horizon - t):
-                    ret[i] += h_r[i, (t - k + m % k) % CYCLE]
-            break
-        slot = t % CYCLE
-        n_held = 0
-        for j in range(n_live):
-            i = live[j]
-            h_pos[i, slot, 0], h_pos[i, slot, 1] = pos[i, 0], pos[i, 1]
-            if held[j] >= 0:
-                n_held += 1
-                continue
-            owner = i // n_starts
-            na = active_features(pos, bits, i, low, scale, top, offset, onehot, 0, act)  # the state rows only
-            for a in range(A):
-                v = rows[owner * F + act[0], a]
-                for m in range(1, na):
-                    v += rows[owner * F + act[m], a]
-                q[j, a] = v
-            if n_env:
-                code = 0
-                for s in range(n_env):
-                    if bits[i, s] != 0.0:
-                        code += 1 << s
-                for a in range(A):
-                    q[j, a] += env_rows[owner * (1 << n_env) + code, a]
-        tie = greedy_batch(q[:n_live], rng, acts[:n_live])  # the first n_live rows: one tie block for all
-        for j in range(n_live):
-            h_det[live[j], slot] = (not tie) or _unique_greedy(q, j, acts[j])
-        n_live = step_held(live, n_live, acts, held, held_r, q, pos, bits, moves, free_lo, free_hi, centers, radii,
-                           req, n_req, rewards, ret, h_r, slot)
-        if n_live == 0:
-            break
-    return ret
-
-
-@leaf
-def _unique_greedy(q, j, a):
-    """True if action ``a`` is row ``j``'s only maximum (no tie: a draw could not have chosen it)."""
-    for k in range(q.shape[1]):
-        if k != a and not q[j, k] < q[j, a]:
-            return False
-    return True
-
-
-@leaf
-def _all_cycling(live, n_live, pos, h_pos, h_det, t, period):
-    """True if every live rollout is back at its position of k ≤ CYCLE steps ago after k unique greedy
-    actions (``period[j]`` ← that k)."""
-    K = h_pos.shape[1]
-    for j in range(n_live):
-        i = live[j]
-        period[j] = 0
-        for k in range(1, min(K, t) + 1):
-            if not h_det[i, (t - k) % K]:
-                break
-            if pos[i, 0] == h_pos[i, (t - k) % K, 0] and pos[i, 1] == h_pos[i, (t - k) % K, 1]:
-                period[j] = k
-                break
-        if period[j] == 0:
-            return False
-    return n_live > 0
-
-
-@leaf
-def step_held(live, n_live, acts, held, held_r, q, pos, bits, moves, free_lo, free_hi, centers, radii, req, n_req,
-              rewards, ret, h_r, slot):
-    """:func:`step_live` for rollouts that may stand still: a rollout whose action is the one that left it in
-    place (``held[j]``) stays in place again with the same reward (``held_r[j]``) and keeps its Q row ``q[j]``;
-    one that moves gets ``held`` −1 (its Q row is recomputed).  Each reward is also kept in ``h_r[i, slot]``.
-    The live rows are compacted in order."""
-    n_keep = 0
-    for j in range(n_live):
-        i = live[j]
-        a = acts[j]
-        if held[j] == a:  # the same state and action: not reached (it was not, here), the same reward
-            r = held_r[j]
-            ret[i] += r
-            h = a
-        else:
-            x, y = pos[i, 0], pos[i, 1]
-            r, reached, _ = world_step(pos, bits, i, a, moves, free_lo, free_hi, centers, radii, req, n_req, rewards)
-            ret[i] += r
-            if reached:
-                continue
-            h = a if pos[i, 0] == x and pos[i, 1] == y else -1
-        h_r[i, slot] = r
-        live[n_keep] = i
-        held[n_keep] = h
-        held_r[n_keep] = r
-        if h >= 0 and n_keep != j:
-            for k in range(q.shape[1]):
-                q[n_keep, k] = q[j, k]
-        n_keep += 1
-    return n_keep
 
 
 @njit(cache=True, inline="always")  # a hot-loop helper: inlined, not called

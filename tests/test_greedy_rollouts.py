@@ -1,8 +1,7 @@
-"""The compiled greedy evaluation's rollouts that stand still (a bump or a stay) against the numpy reference.
-
-A rollout that does not move keeps its Q row, and once every live rollout stands still with
-its greedy action and no tie the rest of the horizon is added in closed form
-(``world_kernel._evaluate``): the returns and the generator state must stay the reference's.
+"""The compiled greedy evaluation (``paper2d.greedy_rollouts``) against the numpy reference and its own
+step-by-step loop, where its shortcuts act: rollouts that stand still or cycle are parked, tie blocks
+are drawn with parked rollouts in them, and the rest of the horizon is added in closed form.  The
+returns and the generator state must stay the reference's.
 """
 
 from __future__ import annotations
@@ -16,7 +15,9 @@ from evobot_sim.paper2d.config import Paper2DConfig
 from evobot_sim.paper2d.fast_learn import learn_compiled
 from evobot_sim.paper2d.nav import EndMask, GoalNav
 from evobot_sim.paper2d.world import KinematicWorld2D
-from evobot_sim.paper2d.world_kernel import evaluate_greedy_compiled
+from evobot_sim.paper2d import greedy_rollouts as gr
+from evobot_sim.paper2d.greedy_rollouts import evaluate_greedy_compiled
+from evobot_sim.paper2d.world_kernel import evaluation_inputs
 
 UP, STAY = 0, 8
 
@@ -68,3 +69,18 @@ def test_learned_weights_evaluate_as_the_reference(world):
     np.testing.assert_array_equal(evaluate_greedy_compiled(world, W, spec, P, r2),
                                   world.evaluate_greedy(W, spec, P, r1))
     assert r1.random() == r2.random()
+
+
+@pytest.mark.parametrize("kind", ["stay", "wall", "mixed", "tied_wall", "random", "zeros"])
+def test_parked_rollouts_are_the_step_by_step_loop(world, kind):
+    spec = Paper2DConfig().spec(world)
+    P = np.array([world.layout.task_pattern(world.layout.task_names[i % 5]) for i in range(6)])
+    for seed in range(4):
+        W = np.zeros((6, 9, spec.n_features)) if kind == "zeros" else _weights(kind, spec, np.random.default_rng(seed))
+        q_of, feat, req, arena = evaluation_inputs(world, spec, W, P, 6, 25)
+        args = (q_of.rows, q_of.env_rows, q_of.F, q_of.n_env, *feat, req, *arena, 6, 25, 60)
+        r1, r2 = np.random.default_rng(seed), np.random.default_rng(seed)
+        ret = np.zeros(6 * 25)
+        assert gr._rollouts(*args, r2, ret)
+        np.testing.assert_array_equal(ret, gr._rollouts_step_by_step(*args, r1))
+        assert r1.random() == r2.random()
