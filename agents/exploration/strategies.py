@@ -173,8 +173,22 @@ class _Advised(ExplorationStrategy):
             return np.stack([kb.nodes[w] for kb, w in zip(self.kb, win)])
         return self.kb.nodes[win]
 
+    #: whether the winner search draws random numbers (then it always runs over every agent, in order)
+    _winners_draw = False
+
     def start_episode(self, W, rng, mask=None):
         if self.winner_mode != "episode":
+            return
+        if (mask is not None and self._win is not None and self._win.shape == (W.shape[0],)
+                and isinstance(self.kb, (list, tuple)) and not self._winners_draw):
+            # one knowledge base per agent: an agent's winner depends on its own weights and
+            # knowledge base only, so only the agents whose episode starts are searched
+            X = W.reshape(W.shape[0], -1)
+            self._win, self._cos = self._win.copy(), self._cos.copy()
+            for b in np.flatnonzero(mask):
+                c = cosine_to_rows(self.kb[b].nodes, X[b], self.kb[b].node_norms)
+                self._win[b] = c.argmax()
+                self._cos[b] = c[self._win[b]]
             return
         win, cos = self._winners(W)
         if self._win is None or mask is None or self._win.shape != win.shape:
@@ -235,6 +249,7 @@ class ZeroTieSOMAdvice(SOMAdvice):
     """
 
     name = "som_advice_zero"
+    _winners_draw = True
 
     def start_episode(self, W, rng, mask=None):
         self._rng = rng
