@@ -22,11 +22,11 @@ import math
 import numpy as np
 from numba import njit
 
-from agents.qlearning.kernels import greedy_batch
+from agents.qlearning.kernels import leaf
 from evobot_sim.paper2d.world import _SparseLinearQ
 
-__all__ = ["WorldArrays", "active_features", "check_compilable", "evaluate_greedy_compiled", "evaluation_inputs",
-           "rollout_starts", "step_live", "world_step"]
+__all__ = ["WorldArrays", "active_features", "check_compilable", "evaluation_inputs", "rollout_starts", "step_live",
+           "world_step"]
 
 
 class WorldArrays:
@@ -62,7 +62,7 @@ def check_compilable(env) -> None:
         raise ValueError(f"the compiled 2D step has no {env.spec.kind!r} features")
 
 
-@njit(cache=True)
+@leaf
 def world_step(pos, bits, b, a, moves, free_lo, free_hi, centers, radii, req, n_req, rewards):
     """Move agent ``b`` by action ``a`` (in place: ``pos[b]``, ``bits[b]``); returns (reward, reached, bumped)."""
     cx = pos[b, 0] + moves[a, 0]
@@ -113,7 +113,7 @@ def rollout_starts(N, req, free_lo, free_hi, centers, radii, rng):
     return pos, bits, n_req
 
 
-@njit(cache=True)
+@leaf
 def _stimuli_at(pos, i, centers, radii, bits):
     """bits[i, s] = 1 where rollout ``i`` lies within stimulus ``s``'s radius (the reference's test, same order)."""
     for s in range(centers.shape[0]):
@@ -124,7 +124,7 @@ def _stimuli_at(pos, i, centers, radii, bits):
         bits[i, s] = 1.0 if d2 <= radii[s] * radii[s] else 0.0
 
 
-@njit(cache=True)
+@leaf
 def active_features(pos, bits, b, low, scale, top, offset, onehot, n_env, act):
     """Active feature indices of agent ``b`` into ``act`` (ascending); returns their number."""
     n = 0
@@ -150,7 +150,8 @@ def active_features(pos, bits, b, low, scale, top, offset, onehot, n_env, act):
 
 # ---------------------------------------------------------------------- evaluation
 def evaluation_inputs(world, spec, W, patterns, R: int, n_starts: int):
-    """What the compiled evaluations (greedy here, GPI in :mod:`evobot_sim.paper2d.gpi_kernel`) pass their rollouts.
+    """What the compiled evaluations (greedy in :mod:`evobot_sim.paper2d.greedy_rollouts`, GPI in
+    :mod:`evobot_sim.paper2d.gpi_kernel`) pass their rollouts.
 
     ``W`` (M, A, F): the weight rows, R agents' (× J policies for GPI).  Returns ``(q_of,
     features, req, arena)``: the reference's :class:`~evobot_sim.paper2d.world._SparseLinearQ`
@@ -175,62 +176,6 @@ def evaluation_inputs(world, spec, W, patterns, R: int, n_starts: int):
              np.asarray(world.stimulus_radii, np.float64).reshape(-1),
              np.array([world.goal_reward, world.bump_reward, world.step_reward]))
     return q_of, features, req, arena
-
-
-def evaluate_greedy_compiled(world, W, spec, patterns, rng, n_starts: int = 100, horizon: int = 100) -> np.ndarray:
-    """:meth:`KinematicWorld2D.evaluate_greedy` (``match="contains"``, ``mode="paper"``), compiled.
-
-    The same protocol and the same numbers: the Q rows and the tabulated stimulus rows come
-    from the reference's own :class:`~evobot_sim.paper2d.world._SparseLinearQ`, the start
-    points and the tie draws from ``rng`` in the reference's order, and the mean over the
-    starts is numpy's (its pairwise sum).  Layouts with obstacle boxes: use the reference.
-    """
-    W = np.asarray(W, dtype=np.float64)
-    if W.ndim == 2:
-        W = W[None]
-    R = W.shape[0]
-    q_of, feat, req, arena = evaluation_inputs(world, spec, W, patterns, R, n_starts)
-    env_rows = q_of.env_rows if q_of.n_env else np.zeros((1, world.n_actions))
-    ret = _evaluate(q_of.rows, env_rows, q_of.F, q_of.n_env, *feat, req, *arena, R, n_starts, horizon, rng)
-    return ret.reshape(R, n_starts).mean(axis=1)
-
-
-@njit(cache=True)
-def _evaluate(rows, env_rows, F, n_env, onehot, low, scale, top, offset, req, moves, free_lo, free_hi, centers, radii,
-              rewards, R, n_starts, horizon, rng):
-    """The rollouts of :func:`evaluate_greedy_compiled`: returns each rollout's return (R·n_starts,)."""
-    N = R * n_starts
-    A = rows.shape[1]
-    pos, bits, n_req = rollout_starts(N, req, free_lo, free_hi, centers, radii, rng)
-    live = np.arange(N)  # rollouts still running, in the reference's order
-    n_live = N
-    ret = np.zeros(N)
-    q = np.zeros((N, A))
-    acts = np.zeros(N, np.int64)
-    act = np.zeros(8, np.int64)
-    for _ in range(horizon):
-        for j in range(n_live):
-            i = live[j]
-            owner = i // n_starts
-            na = active_features(pos, bits, i, low, scale, top, offset, onehot, 0, act)  # the state rows only
-            for a in range(A):
-                v = rows[owner * F + act[0], a]
-                for m in range(1, na):
-                    v += rows[owner * F + act[m], a]
-                q[j, a] = v
-            if n_env:
-                code = 0
-                for s in range(n_env):
-                    if bits[i, s] != 0.0:
-                        code += 1 << s
-                for a in range(A):
-                    q[j, a] += env_rows[owner * (1 << n_env) + code, a]
-        greedy_batch(q[:n_live], rng, acts[:n_live])  # the first n_live rows: one tie block for all
-        n_live = step_live(live, n_live, acts, pos, bits, moves, free_lo, free_hi, centers, radii, req, n_req, rewards,
-                           ret)
-        if n_live == 0:
-            break
-    return ret
 
 
 @njit(cache=True, inline="always")  # a hot-loop helper: inlined, not called
