@@ -57,7 +57,7 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["Dimension", "FeatureSpec", "FEATURE_FORMAT_VERSION"]
+__all__ = ["Dimension", "FeatureSpec", "FEATURE_FORMAT_VERSION", "nonzero_features"]
 
 FEATURE_FORMAT_VERSION = 1
 _KINDS = ("onehot", "tabular", "tiles")
@@ -340,3 +340,23 @@ class FeatureSpec:
     def paper_2d(cls, size: float = 30.0, bins: int = 100, n_env: int = 4, kind: str = "onehot") -> "FeatureSpec":
         """2D navigation: x and y in [0, size) with ``bins`` bins each, plus 4 stimulus bits (204)."""
         return cls((Dimension("x", 0.0, size, bins), Dimension("y", 0.0, size, bins)), n_env=n_env, kind=kind)
+
+
+def nonzero_features(phi) -> tuple[np.ndarray, ...]:
+    """``np.nonzero(phi)`` of a feature array: the same index arrays in the same order, faster.
+
+    A linear value function reads only the active (non-zero) features of φ(s).  numpy's
+    ``nonzero`` tests every element of a float array through the dtype's truth function;
+    here ``phi != 0`` (the same truth: ±0 is zero, NaN is not) makes a boolean mask first,
+    whose flat indices are found by a tight loop and split into (row, column) by one
+    ``divmod`` — several times faster on vectors of thousands of features (the robot's
+    tiles), the same on short ones.  ``tests/test_nonzero_features.py`` checks it against
+    ``np.nonzero`` (dtypes, signed zeros, NaN, infinities, empty arrays).
+    """
+    phi = np.asarray(phi)
+    flat = np.flatnonzero(phi != 0)
+    if phi.ndim == 1:
+        return (flat,)
+    if phi.ndim == 2 and phi.shape[1]:
+        return tuple(np.divmod(flat, phi.shape[1]))
+    return np.unravel_index(flat, phi.shape) if phi.ndim else np.nonzero(phi)

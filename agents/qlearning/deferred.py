@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from agents.features import nonzero_features
 from agents.qlearning.dense import ParallelQLambda, QLambdaConfig, _raise_if_diverged, _step_size
 
 __all__ = ["DeferredQLambda"]
@@ -130,12 +131,12 @@ class DeferredQLambda(ParallelQLambda):
 
     def q(self, phi: np.ndarray) -> np.ndarray:
         """Q of every task and action: (B, T, A) for features ``phi`` (B, F)."""
-        rows, cols = np.nonzero(phi)
+        rows, cols = nonzero_features(phi)
         return self._q_sparse(rows, cols, phi[rows, cols])
 
     def q_task(self, phi: np.ndarray, task: int) -> np.ndarray:
         """Q of one task: (B, A)."""
-        rows, cols = np.nonzero(phi)
+        rows, cols = nonzero_features(phi)
         return self._q_sparse(rows, cols, phi[rows, cols], task)
 
     # ------------------------------------------------------------------ learning
@@ -145,9 +146,9 @@ class DeferredQLambda(ParallelQLambda):
         cfg, a = self.config, np.asarray(action)
         B = self.B
         terminal = np.asarray(terminal, bool)
-        rows, cols = np.nonzero(phi)
+        rows, cols = nonzero_features(phi)
         vals = phi[rows, cols]
-        rows2, cols2 = np.nonzero(phi_next)
+        rows2, cols2 = nonzero_features(phi_next)
         q_s = self._q_sparse(rows, cols, vals)  # (B, T, A)
         q_n = self._q_sparse(rows2, cols2, phi_next[rows2, cols2])
         # divergence: every Q(s, .), Q(s', .) of this step is checked (|δ| ≤ |r| + 2 max|Q|);

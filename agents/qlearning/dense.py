@@ -16,6 +16,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from agents.features import nonzero_features
+
 __all__ = ["QLambdaConfig", "ParallelQLambda", "DivergenceError", "active_sum"]
 
 
@@ -65,11 +67,12 @@ def active_sum(W: np.ndarray, phi: np.ndarray, nz: tuple | None = None) -> np.nd
     gave different runs on different machines (``docs/deviations.md``, "Results that do not
     depend on the CPU").  This is the order of the compiled loops
     (:func:`agents.qlearning.kernels.q_active`) and of :class:`~agents.qlearning.deferred.DeferredQLambda`
-    (``np.add.at`` adds in index order).  ``nz``: ``np.nonzero(phi)`` if the caller has it.
+    (``np.add.at`` adds in index order).  ``nz``: ``np.nonzero(phi)`` if the caller has it
+    (:func:`agents.features.nonzero_features` otherwise).
     Measured cost: 10–18 µs more per reference step than the matmul (two sums of 4–5 active
     features; B = 1 … 10 agents).
     """
-    rows, cols = np.nonzero(phi) if nz is None else nz
+    rows, cols = nonzero_features(phi) if nz is None else nz
     q = np.zeros(W.shape[:2])
     np.add.at(q, rows, W[rows, :, cols] * phi[rows, cols][:, None])
     return q
@@ -196,7 +199,7 @@ class ParallelQLambda:
         B, T, A, F = W.shape
         terminal = np.asarray(terminal, bool)
         # Q(s, .) and Q(s', .) of every task: (B, T, A, 2)
-        Wr, nz = W.reshape(B, T * A, F), np.nonzero(phi)
+        Wr, nz = W.reshape(B, T * A, F), nonzero_features(phi)
         qq = np.stack((active_sum(Wr, phi, nz), active_sum(Wr, phi_next)), axis=-1).reshape(B, T, A, 2)
         # divergence: every Q(s, .), Q(s', .) of this step is checked (|δ| ≤ |r| + 2 max|Q|);
         # a NaN reward shows up in the next step's Q values, before anything is returned for storage
@@ -222,7 +225,7 @@ class ParallelQLambda:
 
         # trace of the taken action: e_t[a] <- phi (replacing) or += phi (accumulating),
         # written only at the non-zero features (one fancy assignment of shape (k, T))
-        rows, cols = nz if active is None else np.nonzero(phi * active[:, None])
+        rows, cols = nz if active is None else nonzero_features(phi * active[:, None])
         vals = phi[rows, cols]
         acts = a[rows]
         if cfg.trace == "replacing":
@@ -254,7 +257,7 @@ class ParallelQLambda:
         most of a step."""
         cfg, E = self.config, self.E
         T, A = self.W.shape[1], self.A
-        Wr, cols = self._W2.reshape(1, T * A, self.F), phi[0].nonzero()[0]
+        Wr, cols = self._W2.reshape(1, T * A, self.F), nonzero_features(phi[0])[0]
         qq = np.stack((active_sum(Wr, phi[:1], (np.zeros_like(cols), cols)), active_sum(Wr, phi_next[:1])),
                       axis=-1)[0]  # (T*A, 2)
         _raise_if_diverged(cfg, np.abs(qq).max())

@@ -56,6 +56,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from agents.features import nonzero_features
 from agents.qlearning.dense import DivergenceError
 
 __all__ = ["SFConfig", "SuccessorFeatures", "RewardModel", "SFQLAgent", "gpi", "active_rows",
@@ -109,7 +110,7 @@ class SFConfig:
 def active_rows(phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The non-zero entries of each row of ``phi`` (B, F): indices (B, k) and values (B, k), zero-padded."""
     phi = np.asarray(phi)
-    rows, cols = np.nonzero(phi)
+    rows, cols = nonzero_features(phi)
     counts = np.bincount(rows, minlength=len(phi))
     k = max(1, int(counts.max()) if len(counts) else 1)
     pos = np.arange(len(rows)) - np.repeat(np.cumsum(counts) - counts, counts)
