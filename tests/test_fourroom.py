@@ -138,7 +138,7 @@ def test_gymnasium_env_reward_is_phi_dot_w_and_truncates_at_200():
     w = np.array([0.5, -0.25, 1.0, 1.0])
     env = gymnasium.make("evobot_sim/FourRoom-v0", w=w)
     env.reset(seed=1)
-    total, steps, trunc = 0.0, 0, False
+    steps, trunc = 0, False
     rng = np.random.default_rng(0)
     while not trunc:
         _, r, term, trunc, info = env.step(int(rng.integers(4)))
