@@ -12,6 +12,7 @@ in :mod:`agents.qlearning.qlambda`, which re-exports everything here beside
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -19,6 +20,11 @@ import numpy as np
 from agents.features import nonzero_features
 
 __all__ = ["QLambdaConfig", "ParallelQLambda", "DivergenceError", "active_sum"]
+
+#: the single-agent path updates only the live trace columns while they are fewer than 1/SPARSE_SHARE of all
+SPARSE_SHARE = 8
+#: ... and drops the columns whose traces decayed to exactly 0 every PRUNE_EVERY steps
+PRUNE_EVERY = 32
 
 
 class DivergenceError(FloatingPointError):
@@ -134,6 +140,20 @@ class ParallelQLambda:
         # (B·T, A·F) views for the single-agent path (W and E are replaced only by add_tasks, which calls _alloc)
         self._W2, self._E2, self._tmp2 = self.W.reshape(BT, AF), self.E.reshape(BT, AF), self._tmp.reshape(BT, AF)
         self._rows = list(zip(self._E2, self._tmp2))  # per-task row views: a scalar multiply per row beats a broadcast column
+        # the single-agent path's trace columns: every column of E2 that may hold a non-zero trace is in _idx
+        self._find_columns()
+        self._to_prune = PRUNE_EVERY
+        self._check_signed_zeros()
+
+    def _find_columns(self) -> None:
+        """The live trace columns read off the traces (after the batched update, which does not keep them)."""
+        self._live = (self._E2 != 0).any(axis=0)
+        self._idx = np.flatnonzero(self._live)
+        self._columns_known = True
+
+    def _check_signed_zeros(self) -> None:
+        """Whether a weight is −0.0: then the single-agent path keeps the dense update (see :meth:`_update_single`)."""
+        self._negative_zero = bool((np.signbit(self.W) & (self.W == 0)).any())
 
     @property
     def T(self) -> int:
@@ -151,6 +171,14 @@ class ParallelQLambda:
             self.E.fill(0.0)
         else:
             self.E[np.asarray(mask, bool)] = 0.0
+        if self.B == 1 and (mask is None or np.asarray(mask, bool).any()):
+            self._clear_columns()
+
+    def _clear_columns(self) -> None:
+        """Every trace of the single agent is 0: no trace column is live."""
+        if self._columns_known:
+            self._live[self._idx] = False
+            self._idx = self._idx[:0]
 
     # ------------------------------------------------------------------ values
     def q(self, phi: np.ndarray) -> np.ndarray:
@@ -169,6 +197,7 @@ class ParallelQLambda:
     def set_weights(self, W: np.ndarray) -> None:
         """Overwrite all weights (B, T, A, F); traces are kept."""
         self.W[...] = W
+        self._check_signed_zeros()
 
     def check_finite(self) -> None:
         """Raise :class:`DivergenceError` if any weight is non-finite."""
@@ -196,6 +225,7 @@ class ParallelQLambda:
             return self._update_single(phi, int(action[0]), reward, phi_next, terminal)
         b, a = self._b, np.asarray(action)
         W, E = self.W, self.E
+        self._columns_known = False  # this path writes traces without keeping the single-agent path's columns
         B, T, A, F = W.shape
         terminal = np.asarray(terminal, bool)
         # Q(s, .) and Q(s', .) of every task: (B, T, A, 2)
@@ -252,12 +282,24 @@ class ParallelQLambda:
 
     def _update_single(self, phi, a, reward, phi_next, terminal) -> np.ndarray:
         """:meth:`update` for one agent, every agent active: the same arithmetic in the same
-        order (bit-identical, ``tests/test_qlearning.py``) with half the numpy calls — at
+        order (bit-identical, ``tests/test_qlearning.py``) with fewer numpy calls — at
         5 tasks × 9 actions × 204 features the per-call overhead, not the arithmetic, is
-        most of a step."""
+        most of a step.
+
+        The traces are kept dense (``E``), and beside them the list of the columns of
+        ``E`` (an action's feature) that may hold a non-zero trace.  While that list is short
+        (a Watkins cut of every task and a trace reset empty it; traces decayed to exactly 0
+        leave it every ``PRUNE_EVERY`` steps) ``w ← w + αδe`` and ``e ← γλe`` are computed on those
+        columns only: every other trace is exactly 0, so the dense update adds
+        ``αδ·0 = ±0`` to its weight, which leaves every weight unchanged bit for bit — a
+        weight of −0.0 is the one exception (−0.0 + 0.0 = +0.0), and a non-finite step
+        (0·∞ is NaN) the other, so then, or when the list is long, the dense update runs.
+        """
         cfg, E = self.config, self.E
-        T, A = self.W.shape[1], self.A
-        Wr, cols = self._W2.reshape(1, T * A, self.F), nonzero_features(phi[0])[0]
+        T, A, F = self.W.shape[1], self.A, self.F
+        if not self._columns_known:
+            self._find_columns()
+        Wr, cols = self._W2.reshape(1, T * A, F), nonzero_features(phi[0])[0]
         qq = np.stack((active_sum(Wr, phi[:1], (np.zeros_like(cols), cols)), active_sum(Wr, phi_next[:1])),
                       axis=-1)[0]  # (T*A, 2)
         _raise_if_diverged(cfg, np.abs(qq).max())
@@ -268,20 +310,47 @@ class ParallelQLambda:
         any_term = term.any()
         q_next = np.where(term, 0.0, q_max[:, 1]) if any_term else q_max[:, 1]
         delta = reward[0] + cfg.gamma * q_next - q_sa
+        E2, W2 = self._E2, self._W2
         if cfg.cut_traces:
-            for t in (q_sa < q_max[:, 0]).nonzero()[0].tolist():
-                self._E2[t].fill(0.0)
+            cut = (q_sa < q_max[:, 0]).nonzero()[0].tolist()
+            for t in cut:
+                E2[t, self._idx] = 0.0  # the rest of the row is 0 already
+            if len(cut) == T:
+                self._clear_columns()
         vals = phi[0, cols]
         if cfg.trace == "replacing":
             E[0, :, a, cols] = vals[:, None]
         else:
             E[0, :, a, cols] += vals[:, None]
+        new = cols + a * F  # the columns of E2 just set
+        new = new[~self._live[new]]
+        if len(new):
+            self._live[new] = True
+            self._idx = np.concatenate((self._idx, new))
         alpha = _step_size(cfg, None, vals, 1)
-        for (e, out), step in zip(self._rows, (alpha * delta).tolist()):
-            np.multiply(e, step, out=out)
-        self._W2 += self._tmp2
-        if any_term:
-            self._E2 *= np.where(term, 0.0, cfg.gamma * cfg.lam)[:, None]
-        else:
-            self._E2 *= cfg.gamma * cfg.lam
+        steps = (alpha * delta).tolist()
+        idx = self._idx
+        if (len(idx) * SPARSE_SHARE > A * F or self._negative_zero
+                or not all(math.isfinite(x) for x in steps)):  # the dense update (the reference)
+            for (e, out), step in zip(self._rows, steps):
+                np.multiply(e, step, out=out)
+            W2 += self._tmp2
+            if any_term:
+                E2 *= np.where(term, 0.0, cfg.gamma * cfg.lam)[:, None]
+            else:
+                E2 *= cfg.gamma * cfg.lam
+        else:  # the same products and sums on the live columns only
+            Ei = E2[:, idx]
+            W2[:, idx] += Ei * np.array(steps)[:, None]
+            if any_term:
+                E2[:, idx] = Ei * np.where(term, 0.0, cfg.gamma * cfg.lam)[:, None]
+            else:
+                E2[:, idx] = Ei * (cfg.gamma * cfg.lam)
+        self._to_prune -= 1
+        if not self._to_prune:  # drop the columns whose traces have all decayed to exactly 0
+            self._to_prune = PRUNE_EVERY
+            dead = ~(E2[:, idx] != 0).any(axis=0)
+            if dead.any():
+                self._live[idx[dead]] = False
+                self._idx = idx[~dead]
         return delta[None, :]

@@ -41,7 +41,8 @@ from evobot_sim.errors import InputError
 TARGET = 0.3
 
 
-BENCH_MODULES = ["evobot_sim.commands.bench_qlambda", "evobot_sim.commands.bench_kb", "evobot_sim.commands.bench_kernel"]
+BENCH_MODULES = ["evobot_sim.commands.bench_qlambda", "evobot_sim.commands.bench_kb", "evobot_sim.commands.bench_kernel",
+                 "evobot_sim.commands.bench_target"]
 
 
 def register(subparsers) -> None:
