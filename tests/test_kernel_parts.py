@@ -25,14 +25,14 @@ ARGS = types.SimpleNamespace(agents=3, seed=4, epsilon=0.5, episodes=3, max_step
 
 @pytest.fixture(scope="module")
 def recorded():
-    c, world, spec, P, env, learner, rng = bkp._setup(ARGS)
+    c, world, spec, P, env, learner, rng = bkp.job_setting(ARGS)
     rec = kp.record_steps(env, learner, ARGS.epsilon, ARGS.episodes, rng, ARGS.max_steps)
     return c, env, rec
 
 
 def test_the_record_is_the_production_run(recorded):
     _, env, rec = recorded
-    c, world, spec, P, env2, learner, rng = bkp._setup(ARGS)
+    c, world, spec, P, env2, learner, rng = bkp.job_setting(ARGS)
     log = learn_compiled(env2, learner, 0, EndMask(EpsilonGreedy(ARGS.epsilon)), ARGS.episodes, rng,
                          max_steps=ARGS.max_steps)
     assert np.array_equal(log.steps, rec.steps)

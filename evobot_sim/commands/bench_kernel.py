@@ -33,7 +33,7 @@ import time
 
 import numpy as np
 
-from evobot_sim.commands.bench_kernel_parts import run_parts
+from evobot_sim.commands.bench_kernel_parts import job_setting, run_parts
 from evobot_sim.errors import InputError
 
 GOAL = 30.0
@@ -92,21 +92,11 @@ def _job(args, engine: str):
         return _sfql_job(args, engine)
     from agents.episodes import learn
     from agents.exploration.strategies import EpsilonGreedy, SOMAdvice
-    from agents.qlearning.qlambda import ParallelQLambda
     from evobot_sim.paper2d.fast_learn import learn_compiled
-    from evobot_sim.paper2d.nav import EndMask, GoalNav
-    from evobot_sim.paper2d.config import Paper2DConfig
+    from evobot_sim.paper2d.nav import EndMask
     from evobot_sim.paper2d.study import _RandomMap
-    from evobot_sim.paper2d.world import KinematicWorld2D
 
-    c = Paper2DConfig()
-    world = KinematicWorld2D(c.layout)
-    spec = c.spec(world)
-    names = world.layout.task_names
-    P = np.array([world.layout.task_pattern(names[b % len(names)]) for b in range(args.agents)], np.float64)
-    rng = np.random.default_rng([args.seed, 16])
-    learner = ParallelQLambda(args.agents, 1, world.n_actions, spec.n_features, c.qlambda, rng)
-    env = GoalNav(world, spec, P, args.agents, per_agent=True)
+    c, world, spec, P, env, learner, rng = job_setting(args)
     if args.strategy == "som_advice":
         maps = [_RandomMap(4, world.n_actions * spec.n_features, np.random.default_rng([args.seed, 5, b]))
                 for b in range(args.agents)]

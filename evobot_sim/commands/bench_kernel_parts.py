@@ -20,7 +20,8 @@ import time
 import numpy as np
 
 
-def _setup(args):
+def job_setting(args):
+    """The 2D ε-greedy job both kernel benchmarks time: (config, world, spec, task patterns, env, learner, generator)."""
     from agents.qlearning.qlambda import ParallelQLambda
     from evobot_sim.paper2d.config import Paper2DConfig
     from evobot_sim.paper2d.nav import GoalNav
@@ -43,7 +44,7 @@ def _real(args):
     from evobot_sim.paper2d import fast_learn
     from evobot_sim.paper2d.nav import EndMask
 
-    _, _, _, _, env, learner, rng = _setup(args)
+    _, _, _, _, env, learner, rng = job_setting(args)
     inner = fast_learn._run_until_episode_end
     spent = [0.0]
 
@@ -78,7 +79,7 @@ def run_parts(args) -> int:
     from evobot_sim.paper2d.greedy_rollouts import evaluate_greedy_compiled
     from evobot_sim.paper2d.world_kernel import WorldArrays
 
-    c, world, spec, P, env, learner, rng = _setup(args)
+    c, world, spec, P, env, learner, rng = job_setting(args)
     rec = kp.record_steps(env, learner, args.epsilon, args.episodes, rng, args.max_steps)
     _, _, log = _real(args)  # compiles; and the record is the real run's
     same = bool(np.array_equal(log.steps, rec.steps))
