@@ -40,8 +40,7 @@ Backends
     BLAS thread.  Two single-threaded workers use the two cores (threaded BLAS in each
     would oversubscribe them), and single-threaded BLAS gives the same bits everywhere:
     measured, threaded BLAS in the main process changed GSOM node weights in the 16th
-    digit.  (The thread count is set through OpenBLAS's C API found in
-    ``/proc/self/maps``; elsewhere only ``OPENBLAS_NUM_THREADS`` is set for children.)
+    digit.  (:mod:`evobot_sim.blas_threads` sets the thread count.)
 ``"ray"``
     :mod:`evobot_sim.ray_backend`: one remote task per job, at most ``workers`` in
     flight, on a private local Ray (``ray.init(address="local", num_cpus=workers)``,
@@ -55,8 +54,6 @@ Backends
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
 import functools
 import hashlib
 import io
@@ -74,6 +71,7 @@ from tqdm.auto import tqdm
 
 from agents.io.atomic import atomic_write_bytes
 
+from evobot_sim.blas_threads import one_blas_thread, single_threaded_blas
 from evobot_sim.errors import InputError
 
 __all__ = ["Job", "JobTime", "job_key", "code_version", "file_sha256", "run_jobs", "report_progress", "BACKENDS", "ray_available", "single_threaded_blas",
@@ -193,60 +191,6 @@ def ray_available() -> bool:
     return True
 
 
-_BLAS_SETTERS = ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads", "openblas_set_num_threads64_",
-                 "openblas_set_num_threads")
-
-
-def _blas_libs() -> list:
-    """(get, set) thread-count functions of every OpenBLAS loaded in this process (Linux; else [])."""
-    try:
-        with open("/proc/self/maps") as fh:
-            paths = sorted({ln.split()[-1] for ln in fh if "openblas" in ln.lower() and ln.split()[-1].startswith("/")})
-    except OSError:
-        return []
-    out = []
-    for path in paths:
-        try:
-            lib = ctypes.CDLL(path)
-        except OSError:
-            continue
-        for name in _BLAS_SETTERS:
-            setter = getattr(lib, name, None)
-            getter = getattr(lib, name.replace("set_", "get_"), None)
-            if setter is not None and getter is not None:
-                setter.argtypes, getter.restype = [ctypes.c_int], ctypes.c_int
-                out.append((getter, setter))
-                break
-    return out
-
-
-@contextlib.contextmanager
-def single_threaded_blas():
-    """Run the block with one BLAS thread (restored afterwards); children started inside inherit it.
-
-    A threaded matrix product can differ from a single-threaded one in the last bit; one
-    thread everywhere makes results independent of where a job runs.
-    """
-    keys = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-    old_env = {k: os.environ.get(k) for k in keys}
-    for k in keys:
-        os.environ[k] = "1"
-    libs = _blas_libs()
-    old = [get() for get, _ in libs]
-    for _, set_ in libs:
-        set_(1)
-    try:
-        yield
-    finally:
-        for (_, set_), n in zip(libs, old):
-            set_(n)
-        for k, v in old_env.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
-
 _PROGRESS: Callable[[int], None] | None = None  # where report_progress counts, while jobs run
 
 
@@ -267,8 +211,7 @@ def _shared_adder(counter) -> Callable[[int], None]:
 def _worker_init(counter=None) -> None:
     global _PROGRESS
     _PROGRESS = None if counter is None else _shared_adder(counter)
-    for _, set_ in _blas_libs():
-        set_(1)
+    one_blas_thread()
 
 
 def _call_single(job: Job) -> dict:

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from evobot_sim.cli import main
-from evobot_sim.commands.bench_target import PARTS, demo_target_config, random_kb, timed_job
+from evobot_sim.commands.bench_target import demo_target_config
+from evobot_sim.studies.target_parts import PARTS, random_kb, timed_job
 from evobot_sim.envs.evobot import EvoBotEnv
 from evobot_sim.robot.world import World
 from evobot_sim.studies import target_runs

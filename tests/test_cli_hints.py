@@ -33,3 +33,15 @@ def test_demo_help_states_the_time_budget():
     sub = next(a for a in build_parser()._actions if a.dest == "command")
     helps = {c.dest: c.help for c in sub._choices_actions}
     assert helps["demo"] == "the robot study at a reduced scale (≤ 5 minutes on 2 cores)"
+
+
+def test_building_the_cli_loads_neither_pybullet_nor_the_env_nor_the_plots():
+    """`evobot-sim --help` and argument errors answer at once: the subcommands import their studies'
+    heavy parts (the PyBullet env, matplotlib, OpenCV) only when they run (evobot_sim/commands/__init__.py)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, evobot_sim.cli as c; c.build_parser(); "
+            "heavy = [m for m in ('pybullet', 'evobot_sim.envs.evobot', 'matplotlib', 'cv2') if m in sys.modules]; "
+            "assert not heavy, heavy")
+    subprocess.run([sys.executable, "-c", code], check=True)

@@ -147,14 +147,16 @@ def test_parts_import_only_lower_parts(part):
 
 # The rooms of ``agents`` and which other rooms each may import: storage (som) and learning (qlearning)
 # never need each other; exploration reads a knowledge source through a protocol, not the som room.
+# The learners (qlearning, sf) find φ's active features with agents.features.nonzero_features: the
+# features room is a leaf they may read.
 AGENT_ROOMS_MAY_IMPORT = {
     "agents.io": set(),
     "agents.similarity": set(),
     "agents.features": set(),
     "agents.clustering": set(),
-    "agents.qlearning": {"agents.io"},
+    "agents.qlearning": {"agents.io", "agents.features"},
     "agents.som": {"agents.io", "agents.similarity"},
-    "agents.sf": {"agents.io", "agents.qlearning"},
+    "agents.sf": {"agents.io", "agents.qlearning", "agents.features"},
     "agents.exploration": {"agents.similarity", "agents.sf"},
     "agents.episodes": {"agents.exploration", "agents.qlearning"},
 }

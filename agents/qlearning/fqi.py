@@ -43,7 +43,7 @@ no early stop; 2-core Xeon 2.0 GHz shared with other jobs, 3 runs each, load ave
 
 At load ≈ 3, one thread: 2.1–2.4, 2.6–3.4, 4.9–6.9 s.  Threaded OpenBLAS is erratic on shared
 cores (one 803² Cholesky: 0.03–1 s); call this with one BLAS thread (the variable above or
-``evobot_sim.runner.single_threaded_blas``).  The default early stop (tol 1e-4) ends the three
+``evobot_sim.blas_threads.single_threaded_blas``).  The default early stop (tol 1e-4) ends the three
 cases after 85, 81 and 36 iterations.  Ridge: at N = 10,800, 1e-4 and 1e-5 made FQI oscillate
 (max |ΔQ| ≈ 5 and 40 after 600 iterations, ``converged`` False); at N = 43,200 1e-4 converged
 and its greedy policies reached the goals in 150 steps 74–81 % of the time (1e-3: 48–58 %,

@@ -25,4 +25,10 @@ Modules, bottom up (each imports only those above it):
     (:class:`~evobot_sim.robot.world.World`, :func:`~evobot_sim.robot.world.resolve_layout`).
 
 The gymnasium env on top of these is :class:`evobot_sim.envs.evobot.EvoBotEnv`.
+
+PyBullet is imported inside the functions that talk to a physics client (in ``drive``,
+``body``, ``sensors``, ``world``, ``localization_profiles``), not at the top of those modules,
+so that what only reads them — the CLI, the gymnasium registration (``tests/test_evobot_env.py``
+checks it), a study's planning and report in the main process (layouts, timing, the URDF
+model, the planner's grid) — does not load PyBullet; only the processes that simulate do.
 """

@@ -17,9 +17,6 @@ import numpy as np
 
 from agents.som.knowledge_base import KnowledgeBase
 
-from evobot_sim.envs.evobot import EvoBotEnv
-from evobot_sim.render import browser_video, encode_png
-from evobot_sim.render_panel import SomPanel
 from evobot_sim.results import Blob
 from evobot_sim.runner import Job
 from evobot_sim.studies.robot_config import RobotStudyConfig
@@ -45,6 +42,11 @@ def replay_job(cfg: dict, weights, kb_path: str | None = None, sources_path: str
                steps: int = 45) -> dict:
     """Up to ``steps`` greedy control steps of ``weights`` on the first target from the study's seed; the video
     (``video``, bytes as uint8, named ``video_name``) and a PNG every :data:`FRAME_EVERY` steps (``frame_<i>``)."""
+    # the PyBullet env, OpenCV and the panel's drawing: in the job that renders (evobot_sim.commands)
+    from evobot_sim.envs.evobot import EvoBotEnv
+    from evobot_sim.render import browser_video, encode_png
+    from evobot_sim.render_panel import SomPanel
+
     c = RobotStudyConfig.from_dict(cfg)
     W = np.asarray(weights, float)
     env = EvoBotEnv(arena=c.arena, task=c.targets[0], tasks=(), physics=c.physics, render_mode="rgb_array",
