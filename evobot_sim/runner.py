@@ -239,9 +239,11 @@ def _run_process(jobs: list[Job], todo: list[int], workers: int, finish, units_b
     pool.shutdown(wait=True)
 
 
-def _end_pool(pool: ProcessPoolExecutor, grace_s: float = 1.0) -> None:
+def _end_pool(pool: ProcessPoolExecutor, grace_s: float = 1.0, reap_s: float = 30.0) -> None:
     """Stop ``pool`` without waiting for its jobs: cancel the queued ones, terminate the workers
-    (SIGTERM, then SIGKILL after ``grace_s``), and let the executor wind down."""
+    (SIGTERM, then SIGKILL after ``grace_s``), and let the executor wind down.  A killed worker
+    is waited for until it is gone (at most ``reap_s``): tearing down a large process can take
+    longer than ``grace_s`` on a loaded machine, and none may outlive the run."""
     procs = list((getattr(pool, "_processes", None) or {}).values())
     pool.shutdown(wait=False, cancel_futures=True)
     for p in procs:
@@ -251,7 +253,7 @@ def _end_pool(pool: ProcessPoolExecutor, grace_s: float = 1.0) -> None:
         p.join(grace_s)
         if p.is_alive():
             p.kill()
-            p.join(grace_s)
+            p.join(reap_s)
 
 
 def _call_counted(job: Job, report: Callable[[int], None] | None) -> dict:
