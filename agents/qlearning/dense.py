@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from agents.features import nonzero_features
+from agents.qlearning.single_step import active_q, single_step
 
 __all__ = ["QLambdaConfig", "ParallelQLambda", "DivergenceError", "active_sum"]
 
@@ -113,6 +114,10 @@ class ParallelQLambda:
         Draws the initial weights (and those of tasks added later).
     """
 
+    #: one agent's step as one compiled call (:mod:`agents.qlearning.single_step`, the same numbers);
+    #: ``False`` runs the numpy reference of :meth:`_update_single`
+    compiled = True
+
     def __init__(self, n_agents: int, n_tasks: int, n_actions: int, n_features: int,
                  config: QLambdaConfig = QLambdaConfig(), rng: np.random.Generator | None = None):
         self._sizes(n_agents, n_actions, n_features, config, rng)
@@ -141,15 +146,23 @@ class ParallelQLambda:
         self._W2, self._E2, self._tmp2 = self.W.reshape(BT, AF), self.E.reshape(BT, AF), self._tmp.reshape(BT, AF)
         self._rows = list(zip(self._E2, self._tmp2))  # per-task row views: a scalar multiply per row beats a broadcast column
         # the single-agent path's trace columns: every column of E2 that may hold a non-zero trace is in _idx
+        self._state = np.array([0, PRUNE_EVERY], np.int64)  # live columns, steps to the next prune
         self._find_columns()
-        self._to_prune = PRUNE_EVERY
         self._check_signed_zeros()
 
     def _find_columns(self) -> None:
         """The live trace columns read off the traces (after the batched update, which does not keep them)."""
         self._live = (self._E2 != 0).any(axis=0)
-        self._idx = np.flatnonzero(self._live)
+        live = np.flatnonzero(self._live)
+        self._idx_buf = np.zeros(self._live.size, np.int64)
+        self._idx_buf[:len(live)] = live
+        self._state[0] = len(live)
         self._columns_known = True
+
+    @property
+    def _idx(self) -> np.ndarray:
+        """The live trace columns of the single-agent path (a view)."""
+        return self._idx_buf[:self._state[0]]
 
     def _check_signed_zeros(self) -> None:
         """Whether a weight is −0.0: then the single-agent path keeps the dense update (see :meth:`_update_single`)."""
@@ -178,16 +191,20 @@ class ParallelQLambda:
         """Every trace of the single agent is 0: no trace column is live."""
         if self._columns_known:
             self._live[self._idx] = False
-            self._idx = self._idx[:0]
+            self._state[0] = 0
 
     # ------------------------------------------------------------------ values
     def q(self, phi: np.ndarray) -> np.ndarray:
         """Q of every task and action: (B, T, A) for features ``phi`` (B, F)."""
         B, T = self.B, self.T
+        if B == 1 and self.compiled:
+            return active_q(self._W2.reshape(T * self.A, self.F), np.asarray(phi[0], np.float64)).reshape(1, T, self.A)
         return active_sum(self.W.reshape(B, T * self.A, self.F), phi).reshape(B, T, self.A)
 
     def q_task(self, phi: np.ndarray, task: int) -> np.ndarray:
         """Q of one task: (B, A)."""
+        if self.B == 1 and self.compiled:
+            return active_q(self.W[0, task], np.asarray(phi[0], np.float64))[None]
         return active_sum(self.W[:, task], phi)
 
     def weights(self, task: int) -> np.ndarray:
@@ -299,6 +316,8 @@ class ParallelQLambda:
         T, A, F = self.W.shape[1], self.A, self.F
         if not self._columns_known:
             self._find_columns()
+        if self.compiled:
+            return self._update_compiled(phi, a, reward, phi_next, terminal)
         Wr, cols = self._W2.reshape(1, T * A, F), nonzero_features(phi[0])[0]
         qq = np.stack((active_sum(Wr, phi[:1], (np.zeros_like(cols), cols)), active_sum(Wr, phi_next[:1])),
                       axis=-1)[0]  # (T*A, 2)
@@ -326,7 +345,9 @@ class ParallelQLambda:
         new = new[~self._live[new]]
         if len(new):
             self._live[new] = True
-            self._idx = np.concatenate((self._idx, new))
+            n = self._state[0]
+            self._idx_buf[n:n + len(new)] = new
+            self._state[0] = n + len(new)
         alpha = _step_size(cfg, None, vals, 1)
         steps = (alpha * delta).tolist()
         idx = self._idx
@@ -346,11 +367,27 @@ class ParallelQLambda:
                 E2[:, idx] = Ei * np.where(term, 0.0, cfg.gamma * cfg.lam)[:, None]
             else:
                 E2[:, idx] = Ei * (cfg.gamma * cfg.lam)
-        self._to_prune -= 1
-        if not self._to_prune:  # drop the columns whose traces have all decayed to exactly 0
-            self._to_prune = PRUNE_EVERY
+        self._state[1] -= 1
+        if not self._state[1]:  # drop the columns whose traces have all decayed to exactly 0
+            self._state[1] = PRUNE_EVERY
             dead = ~(E2[:, idx] != 0).any(axis=0)
             if dead.any():
                 self._live[idx[dead]] = False
-                self._idx = idx[~dead]
+                kept = idx[~dead]
+                self._idx_buf[:len(kept)] = kept
+                self._state[0] = len(kept)
+        return delta[None, :]
+
+    def _update_compiled(self, phi, a, reward, phi_next, terminal) -> np.ndarray:
+        """:meth:`_update_single` in one compiled call (:func:`agents.qlearning.single_step.single_step`):
+        the same numbers; α (the step cap's ‖φ‖² is numpy's einsum) is computed here."""
+        cfg, T = self.config, self.W.shape[1]
+        p, pn = np.asarray(phi[0], np.float64), np.asarray(phi_next[0], np.float64)
+        alpha = _step_size(cfg, None, p[nonzero_features(p)[0]], 1)
+        delta = np.empty(T)
+        worst = single_step(self._W2, self._E2, p, pn, a, np.asarray(reward, np.float64)[0],
+                            np.asarray(terminal, bool)[0], cfg.gamma, cfg.gamma * cfg.lam, float(alpha),
+                            cfg.cut_traces, cfg.trace == "accumulating", cfg.max_abs_value, self._negative_zero,
+                            SPARSE_SHARE, PRUNE_EVERY, self._live, self._idx_buf, self._state, delta)
+        _raise_if_diverged(cfg, np.float64(worst))  # the reference's message, to the repr
         return delta[None, :]
