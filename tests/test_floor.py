@@ -9,7 +9,7 @@ import pytest
 
 from evobot_sim.errors import InputError
 from evobot_sim.robot.drive import ControlStepper
-from evobot_sim.robot.floor import floor_report, physics_stages, raw_loop, raw_rate
+from evobot_sim.robot.floor import floor_rate, floor_report, measured_floor, physics_stages, raw_loop, raw_rate
 from evobot_sim.robot.world import World
 
 
@@ -98,3 +98,39 @@ def test_physics_stages_split_each_stage_into_its_physics_at_the_raw_rate_and_th
     assert out["stages_s"]["pool overhead"] == pytest.approx(16.0) and "physics 20.0 s (20 %)" in line
     with pytest.raises(InputError):
         physics_stages({}, rate=0.0)
+
+
+def test_the_floor_takes_the_fastest_raw_rate_of_the_run_and_says_when_it_drifted():
+    assert floor_rate([300.0, 450.0]) == 450.0 and floor_rate([420.0]) == 420.0
+    with pytest.raises(InputError):
+        floor_rate([])
+    with pytest.raises(InputError):
+        floor_rate([300.0, 0.0])
+    out, line = floor_report(9000, 2, 20.0, floor_rate([300.0, 450.0]), measured=[300.0, 450.0])
+    assert out["raw_steps_per_s"] == 450.0 and out["floor_s"] == 10.0 and out["floor_multiple"] == 2.0
+    assert out["raw_steps_per_s_measured"] == [300.0, 450.0]
+    assert "raw steps/s 300 at the start, 450 at the end, the fastest taken" in line
+    assert "drifted 50 %" in line
+    out, line = floor_report(9000, 2, 20.0, 450.0, measured=[440.0, 450.0])
+    assert "the fastest taken" in line and "drifted" not in line
+
+
+def test_measured_floor_keeps_the_rate_from_before_the_run_when_it_was_faster():
+    out, line = measured_floor(30, 1, 1.0, "fast", seconds=0.05, before=1e9)
+    assert out["raw_steps_per_s"] == 1e9 and out["raw_steps_per_s_measured"][0] == 1e9
+    now = out["raw_steps_per_s_measured"][1]
+    assert 0 < now < 1e9 and "drifted" in line
+    out, _ = measured_floor(30, 1, 1.0, "fast", seconds=0.05)
+    assert "raw_steps_per_s_measured" not in out and out["raw_steps_per_s"] > 0
+
+
+def test_the_demos_floor_line_uses_the_rates_from_before_and_after_the_run():
+    from evobot_sim.commands.demo import physics_floor
+    from evobot_sim.studies.robot_config import RobotStudyConfig
+
+    summaries = {"a": {"control_steps": 600, "stages": {"target runs": [4.0, 600]}}}
+    cfg = RobotStudyConfig(physics="fast")
+    out, line = physics_floor(summaries, {"a": cfg}, 2, 3.0, start_rate=1e9)
+    assert out["raw_steps_per_s"] == 1e9 and len(out["raw_steps_per_s_measured"]) == 2
+    assert out["stages_s"]["physics"] == pytest.approx(600 / 1e9)  # the stages split at the same rate
+    assert "the fastest taken" in line

@@ -61,7 +61,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from evobot_sim.robot.floor import measured_floor
+    from evobot_sim.robot.floor import measured_floor, raw_rate
     from evobot_sim.studies.ablation import AblationConfig, run_ablation
     from evobot_sim.runner import ray_session
 
@@ -84,10 +84,11 @@ def run(args) -> int:
         raise InputError(f"ablation: {exc}") from None
     if cfg.explore_s <= 0:
         raise InputError(f"--explore-s must be positive, got {cfg.explore_s}")
+    before = raw_rate(cfg.physics, seconds=2.0, arena=cfg.arenas[0]).rate  # the floor's rate, before the run
     with ray_session(args.backend, args.ray_address, args.workers):
         summary = run_ablation(cfg, args.out, workers=args.workers, progress=not args.no_progress, backend=args.backend)
     floor, floor_line = measured_floor(summary["control_steps"], args.workers, summary["wall_time_s"], cfg.physics,
-                                       cfg.arenas[0])
+                                       cfg.arenas[0], before=before)
     if args.json:
         json.dump({**summary, "physics_floor": floor}, sys.stdout, indent=2, default=str)
         print()

@@ -206,15 +206,18 @@ def run(args) -> int:
 def _run(args) -> int:
     import time
 
+    from evobot_sim.robot.floor import raw_rate
     from evobot_sim.studies.robot_study import plan_study, run_robot_studies, run_robot_study
 
-    t0 = time.perf_counter()
     configs = _configs(args)
     progress = not args.no_progress
     if args.kb is not None and "" not in configs:
         from evobot_sim.errors import InputError
 
         raise InputError("--kb: the demo's two configurations use different features; say which with --representation")
+    first = next(iter(configs.values()))
+    start_rate = raw_rate(first.physics, seconds=2.0, arena=first.arena).rate  # the floor's rate, before the run
+    t0 = time.perf_counter()
     if "" in configs:
         summaries = {"": run_robot_study(configs[""], args.out, workers=args.workers, progress=progress,
                                          kb_in=args.kb, backend=args.backend)}
@@ -223,7 +226,7 @@ def _run(args) -> int:
         summaries = dict(zip(configs, run_robot_studies(plans, args.out, workers=args.workers, progress=progress,
                                                         backend=args.backend)))
     wall = round(time.perf_counter() - t0, 1)
-    floor, floor_line = physics_floor(summaries, configs, args.workers, wall)
+    floor, floor_line = physics_floor(summaries, configs, args.workers, wall, start_rate)
     if args.json:
         out = summaries[""] if "" in summaries else summaries
         json.dump({**out, "physics_floor": floor}, sys.stdout, indent=2, default=str)
@@ -235,15 +238,17 @@ def _run(args) -> int:
     return 0
 
 
-def physics_floor(summaries: dict, configs: dict, workers: int, wall_s: float) -> tuple[dict, str]:
+def physics_floor(summaries: dict, configs: dict, workers: int, wall_s: float,
+                  start_rate: float | None = None) -> tuple[dict, str]:
     """The run's wall time against its physics floor: the machine's raw control-step rate is measured now,
     on the same arena and physics profile, for 2 s (so a slower machine's wall time can be read); and where
     the workers' time went, by stage (the studies' ``stages``: physics at that rate, the rest of each stage,
     and the pool overhead that is left)."""
-    from evobot_sim.robot.floor import floor_report, physics_stages, raw_rate
+    from evobot_sim.robot.floor import floor_rate, floor_report, physics_stages, raw_rate
 
     cfg = next(iter(configs.values()))
-    rate = raw_rate(cfg.physics, seconds=2.0, arena=cfg.arena).rate
+    rates = [*([] if start_rate is None else [start_rate]), raw_rate(cfg.physics, seconds=2.0, arena=cfg.arena).rate]
+    rate = floor_rate(rates)
     steps = sum(int(s.get("control_steps", 0)) for s in summaries.values())
     stages: dict[str, list] = {}  # every study's stages, summed: [seconds, control steps]
     for s in summaries.values():
@@ -251,7 +256,7 @@ def physics_floor(summaries: dict, configs: dict, workers: int, wall_s: float) -
             stages.setdefault(name, [0.0, 0])
             stages[name][0] += seconds
             stages[name][1] += n
-    return floor_report(steps, workers, wall_s, rate, stages=physics_stages(stages, rate))
+    return floor_report(steps, workers, wall_s, rate, stages=physics_stages(stages, rate), measured=rates)
 
 
 def _ci(hw) -> str:

@@ -35,7 +35,7 @@ def register(sub) -> None:
 def run(args) -> int:
     from dataclasses import replace
 
-    from evobot_sim.robot.floor import measured_floor
+    from evobot_sim.robot.floor import measured_floor, raw_rate
     from evobot_sim.studies.source_grid import SourceGridConfig, run_source_grid
 
     cfg = replace(SourceGridConfig(), seeds=tuple(range(args.seeds)), starts=args.starts, horizon_s=args.horizon_s,
@@ -43,9 +43,10 @@ def run(args) -> int:
                   **{k: tuple(v) for k, v in (("learners", args.learners), ("representations", args.representations),
                                               ("explore_s", args.explore_s), ("fqi_gammas", args.fqi_gammas))
                      if v is not None})
+    before = raw_rate(cfg.cells()[0].physics, seconds=2.0, arena=cfg.arena).rate  # the floor's rate, before the run
     s = run_source_grid(cfg, args.out, workers=args.workers, progress=not args.no_progress)
     floor, floor_line = measured_floor(s["control_steps"], args.workers, s["wall_time_s"], cfg.cells()[0].physics,
-                                       cfg.arena)
+                                       cfg.arena, before=before)
     if args.json:
         json.dump({**s, "physics_floor": floor}, sys.stdout, indent=2, default=str)
         print()

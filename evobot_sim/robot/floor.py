@@ -4,7 +4,8 @@ Every robot command that runs physics (Karimpanal & Bouffanais, Sec. 4.2: the Ev
 in its 1.8 m arena, actions at ~3 Hz) can state its wall time as a multiple of the
 least it could take on this machine: ``floor = control steps / (workers x raw rate)``.
 
-The raw rate is measured in the same run, on the same scene: a
+The raw rate is measured in the same run, on the same scene, at its start and at its end (a shared
+machine's speed drifts, by up to 1.6x within minutes on the VMs seen), and the faster is taken: a
 :class:`evobot_sim.robot.world.World` of the same arena and physics profile, seeded
 random commands (a held step among the five actions), each control step being
 exactly what the env cannot do without -- :meth:`World.step` (the motor command and
@@ -24,13 +25,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Callable, Mapping
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
 from evobot_sim.errors import InputError
 
-__all__ = ["RawRate", "raw_loop", "raw_rate", "floor_report", "measured_floor", "physics_stages"]
+__all__ = ["DRIFT", "RawRate", "raw_loop", "raw_rate", "floor_rate", "floor_report", "measured_floor", "physics_stages"]
 
 
 @dataclass(frozen=True)
@@ -92,8 +93,12 @@ def raw_rate(physics: str = "default", seconds: float = 2.0, arena="evobot", see
             world.close()
 
 
+#: a raw rate that moved by more than this between the run's start and end is reported as drift
+DRIFT = 0.15
+
+
 def floor_report(control_steps: int, workers: int, wall_s: float, rate: float,
-                 stages: Mapping[str, float] | None = None) -> tuple[dict, str]:
+                 stages: Mapping[str, float] | None = None, measured: Sequence[float] = ()) -> tuple[dict, str]:
     """A run's wall time against its physics floor ``control_steps / (workers x rate)``.
 
     ``stages``: optional seconds per stage summed over the workers (e.g. physics, EKF,
@@ -102,6 +107,11 @@ def floor_report(control_steps: int, workers: int, wall_s: float, rate: float,
     done in the calling process between pools (the report, ...), process start-up.  Returns the summary dict (keys
     ``control_steps``, ``workers``, ``raw_steps_per_s``, ``floor_s``, ``wall_s``,
     ``floor_multiple`` and, with stages, ``stages_s``) and one line to print.
+
+    ``measured``: the raw rates measured in the run (at its start and its end), of which ``rate`` is the
+    fastest (:func:`floor_rate`): they go into the summary (``raw_steps_per_s_measured``) and the line,
+    which also says when they differ by more than :data:`DRIFT` (a shared machine whose speed drifted:
+    the multiple is then uncertain by about as much).
     """
     if control_steps < 0 or workers < 1 or not rate > 0 or not wall_s >= 0:
         raise InputError(f"floor needs control_steps >= 0, workers >= 1, rate > 0, wall >= 0; got "
@@ -112,6 +122,12 @@ def floor_report(control_steps: int, workers: int, wall_s: float, rate: float,
            "floor_s": floor, "wall_s": float(wall_s), "floor_multiple": multiple}
     line = (f"wall {wall_s:.1f} s = {multiple:.2f}x the physics floor ({control_steps:,} control steps / "
             f"({workers} workers x {rate:.0f} raw steps/s) = {floor:.1f} s)")
+    if len(measured) > 1:
+        out["raw_steps_per_s_measured"] = [float(r) for r in measured]
+        line += f"; raw steps/s {' at the start, '.join(f'{r:.0f}' for r in measured)} at the end, the fastest taken"
+        drift = max(measured) / min(measured) - 1.0
+        if drift > DRIFT:
+            line += f" (the machine's speed drifted {100 * drift:.0f} % during the run: the multiple is as uncertain)"
     if stages:
         st = {k: float(v) for k, v in stages.items()}
         st["pool overhead"] = workers * wall_s - sum(st.values())
@@ -119,6 +135,14 @@ def floor_report(control_steps: int, workers: int, wall_s: float, rate: float,
         busy = workers * wall_s
         line += "; " + ", ".join(f"{k} {v:.1f} s ({100 * v / busy:.0f} %)" for k, v in st.items())
     return out, line
+
+
+def floor_rate(rates: Sequence[float]) -> float:
+    """The raw rate a run's floor is taken at: the fastest of those measured in it (at its start and end),
+    so the floor is the least the run could have taken on this machine."""
+    if not rates or not all(r > 0 for r in rates):
+        raise InputError(f"floor_rate needs raw rates > 0, got {list(rates)!r}")
+    return float(max(rates))
 
 
 def physics_stages(stages: Mapping[str, tuple[float, int]], rate: float) -> dict[str, float]:
@@ -138,7 +162,8 @@ def physics_stages(stages: Mapping[str, tuple[float, int]], rate: float) -> dict
 
 
 def measured_floor(control_steps: int, workers: int, wall_s: float, physics: str, arena="evobot",
-                   seconds: float = 2.0) -> tuple[dict, str]:
+                   seconds: float = 2.0, before: float | None = None) -> tuple[dict, str]:
     """:func:`floor_report` of a run that just ended, at the raw rate measured now (:func:`raw_rate`, ``seconds``
-    of wall clock on the run's arena and physics profile)."""
-    return floor_report(control_steps, workers, wall_s, raw_rate(physics, seconds=seconds, arena=arena).rate)
+    of wall clock on the run's arena and physics profile) or ``before`` it started, whichever is faster."""
+    rates = [*([] if before is None else [before]), raw_rate(physics, seconds=seconds, arena=arena).rate]
+    return floor_report(control_steps, workers, wall_s, floor_rate(rates), measured=rates)
