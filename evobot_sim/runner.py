@@ -56,7 +56,6 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import io
 import json
 import multiprocessing
 import os
@@ -70,6 +69,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from agents.io.atomic import atomic_write_bytes
+from agents.io.npz import npz_bytes
 
 from evobot_sim.blas_threads import one_blas_thread, single_threaded_blas
 from evobot_sim.errors import InputError
@@ -149,9 +149,7 @@ def job_key(job: Job) -> str:
 def _save(path: Path, result: dict) -> None:
     arrays = {k: np.asarray(v) for k, v in result.items() if isinstance(v, np.ndarray)}
     meta = {k: v for k, v in result.items() if not isinstance(v, np.ndarray)}
-    buf = io.BytesIO()
-    np.savez(buf, __meta__=np.array(json.dumps(meta, default=str)), **arrays)
-    atomic_write_bytes(path, buf.getvalue())
+    atomic_write_bytes(path, npz_bytes(__meta__=np.array(json.dumps(meta, default=str)), **arrays))
 
 
 def _load(path: Path) -> dict | None:

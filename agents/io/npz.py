@@ -1,14 +1,18 @@
-"""Opening a project ``.npz`` file for reading, with every problem as one line naming the file.
+"""Opening a project ``.npz`` file for reading, with every problem as one line naming the file; writing one as bytes.
 
 The knowledge base (:mod:`agents.som.knowledge_base`) and the successor-features file
 (:mod:`agents.sf.sf_file`) read their files the same way: leftovers of killed
 atomic saves are removed, the path must be a regular readable file that starts as a zip
 archive (or a ``.npy``, refused by name), and ``np.load`` must give a zip archive without
 pickles.  Any other file is "not a <kind> file" (never advice to load it with pickles).  Their own keys and values are checked by their loaders.
+
+:func:`npz_bytes` is the other direction: the bytes ``np.savez`` writes, to be written atomically
+(:func:`agents.io.atomic.atomic_write_bytes`) or hashed before they are.
 """
 
 from __future__ import annotations
 
+import io
 import os
 import stat
 from pathlib import Path
@@ -19,7 +23,14 @@ import numpy as np
 
 from agents.io.atomic import remove_stale_temps
 
-__all__ = ["file_magic", "file_problem", "one_line", "open_npz", "read_npz"]
+__all__ = ["file_magic", "file_problem", "npz_bytes", "one_line", "open_npz", "read_npz"]
+
+def npz_bytes(**arrays) -> bytes:
+    """The ``.npz`` file ``np.savez(path, **arrays)`` would write, as bytes."""
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
+
 
 _ZIP_MAGIC = (b"PK\x03\x04", b"PK\x05\x06")  # a zip's first member, an empty zip
 _NPY_MAGIC = b"\x93NUMPY"

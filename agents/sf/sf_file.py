@@ -21,7 +21,6 @@ message names the file and the problem.
 
 from __future__ import annotations
 
-import io
 import json
 import os
 from pathlib import Path
@@ -29,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.io.atomic import atomic_write_bytes
-from agents.io.npz import read_npz
+from agents.io.npz import npz_bytes, read_npz
 from agents.sf.successor_features import SF_FORMAT_VERSION, SuccessorFeatures
 
 __all__ = ["save_successor_features", "sf_file_bytes", "load_successor_features", "SuccessorFeaturesError"]
@@ -53,9 +52,7 @@ def sf_file_bytes(sf: SuccessorFeatures, path: str | os.PathLike = "successor fe
               "terminal_feature": np.asarray(sf.terminal_feature, np.int64), "names": np.str_(json.dumps(list(sf.names))),
               "feature_names": np.str_(json.dumps(list(sf.feature_names))), "fingerprint": np.str_(sf.fingerprint),
               "gamma": np.float64(sf.gamma)}
-    buf = io.BytesIO()
-    np.savez(buf, **arrays)
-    return buf.getvalue()
+    return npz_bytes(**arrays)
 
 
 _SF_KEYS = ("format_version", "theta", "w", "terminal_feature", "names", "feature_names", "fingerprint", "gamma")

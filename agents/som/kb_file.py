@@ -47,7 +47,6 @@ or seed.  It also removes stale temporary files of that path left by killed writ
 
 from __future__ import annotations
 
-import io
 import os
 from pathlib import Path
 from typing import NamedTuple
@@ -55,7 +54,7 @@ from typing import NamedTuple
 import numpy as np
 
 from agents.io.atomic import atomic_write_bytes
-from agents.io.npz import one_line, read_npz
+from agents.io.npz import npz_bytes, one_line, read_npz
 from agents.som.config import GSOMConfig
 from agents.som.retention import RetentionRecord
 from agents.som.retentive import GrowthRule
@@ -115,9 +114,7 @@ def kb_file_bytes(kb) -> bytes:
     }
     if kb.retention is not None:  # a KB loaded from a format-1 file has none: the keys are left out
         arrays.update(archive=kb.retention.archive, retention=kb.retention.matrix)
-    buf = io.BytesIO()
-    np.savez(buf, **arrays)
-    return buf.getvalue()
+    return npz_bytes(**arrays)
 
 
 def read_kb_file(path: str | os.PathLike, fingerprint: str | None = None) -> KBFields:

@@ -241,14 +241,12 @@ def _run(args) -> int:
 def physics_floor(summaries: dict, configs: dict, workers: int, wall_s: float,
                   start_rate: float | None = None) -> tuple[dict, str]:
     """The run's wall time against its physics floor: the machine's raw control-step rate is measured now,
-    on the same arena and physics profile, for 2 s (so a slower machine's wall time can be read); and where
-    the workers' time went, by stage (the studies' ``stages``: physics at that rate, the rest of each stage,
-    and the pool overhead that is left)."""
-    from evobot_sim.robot.floor import floor_rate, floor_report, physics_stages, raw_rate
+    on the same arena and physics profile, for 2 s, and the faster of that and ``start_rate`` (measured before
+    the run) taken (so a slower machine's wall time can be read); and where the workers' time went, by stage
+    (the studies' ``stages``: physics at that rate, the rest of each stage, and the pool overhead that is left)."""
+    from evobot_sim.robot.floor import measured_floor
 
     cfg = next(iter(configs.values()))
-    rates = [*([] if start_rate is None else [start_rate]), raw_rate(cfg.physics, seconds=2.0, arena=cfg.arena).rate]
-    rate = floor_rate(rates)
     steps = sum(int(s.get("control_steps", 0)) for s in summaries.values())
     stages: dict[str, list] = {}  # every study's stages, summed: [seconds, control steps]
     for s in summaries.values():
@@ -256,7 +254,7 @@ def physics_floor(summaries: dict, configs: dict, workers: int, wall_s: float,
             stages.setdefault(name, [0.0, 0])
             stages[name][0] += seconds
             stages[name][1] += n
-    return floor_report(steps, workers, wall_s, rate, stages=physics_stages(stages, rate), measured=rates)
+    return measured_floor(steps, workers, wall_s, cfg.physics, cfg.arena, before=start_rate, stages=stages)
 
 
 def _ci(hw) -> str:

@@ -150,8 +150,8 @@ def physics_stages(stages: Mapping[str, tuple[float, int]], rate: float) -> dict
     ``physics``, every stage's control steps at the raw ``rate``, then each stage's seconds beyond its physics
     (e.g. the target runs' env overhead, learning and advice), for :func:`floor_report`'s ``stages``.
 
-    The rate is measured once, in the calling process; a stage whose jobs ran faster than the raw loop did
-    (a quieter moment on a shared machine) shows a negative rest.
+    The rate is measured in the calling process (:func:`measured_floor`: the faster of the run's start and end); a
+    stage whose jobs ran faster than the raw loop did (a quieter moment on a shared machine) shows a negative rest.
     """
     if not rate > 0:
         raise InputError(f"physics_stages needs a raw rate > 0, got {rate!r}")
@@ -162,8 +162,12 @@ def physics_stages(stages: Mapping[str, tuple[float, int]], rate: float) -> dict
 
 
 def measured_floor(control_steps: int, workers: int, wall_s: float, physics: str, arena="evobot",
-                   seconds: float = 2.0, before: float | None = None) -> tuple[dict, str]:
+                   seconds: float = 2.0, before: float | None = None,
+                   stages: Mapping[str, tuple[float, int]] | None = None) -> tuple[dict, str]:
     """:func:`floor_report` of a run that just ended, at the raw rate measured now (:func:`raw_rate`, ``seconds``
-    of wall clock on the run's arena and physics profile) or ``before`` it started, whichever is faster."""
+    of wall clock on the run's arena and physics profile) or ``before`` it started, whichever is faster;
+    ``stages`` (``{name: (seconds, control steps)}``) split at that rate (:func:`physics_stages`)."""
     rates = [*([] if before is None else [before]), raw_rate(physics, seconds=seconds, arena=arena).rate]
-    return floor_report(control_steps, workers, wall_s, floor_rate(rates), measured=rates)
+    rate = floor_rate(rates)
+    return floor_report(control_steps, workers, wall_s, rate, stages=None if stages is None else
+                        physics_stages(stages, rate), measured=rates)

@@ -14,13 +14,13 @@ content of the file it consults; the files are written before the jobs run
 from __future__ import annotations
 
 import hashlib
-import io
 import time
 from pathlib import Path
 
 import numpy as np
 
 from agents.features import FeatureSpec
+from agents.io.npz import npz_bytes
 from agents.som.knowledge_base import KnowledgeBase
 
 from evobot_sim.results import Blob, write_files
@@ -82,10 +82,9 @@ def knowledge(cfg: RobotStudyConfig, out: Path, base: KnowledgeBase | None, spec
 
 def source_weights_file(path: Path, W, names, patterns, arena: str, representation: str, fingerprint: str) -> Blob:
     """The source tasks' learned weights (not the SOM nodes), for ``evobot-sim source-check --weights``."""
-    buf = io.BytesIO()
-    np.savez(buf, weights=np.asarray(W), names=np.array(names, dtype=str), patterns=np.asarray(patterns),
-             arena=np.array(arena), representation=np.array(representation), fingerprint=np.array(fingerprint))
-    return Blob(Path(path), buf.getvalue())
+    return Blob(Path(path), npz_bytes(weights=np.asarray(W), names=np.array(names, dtype=str),
+                                      patterns=np.asarray(patterns), arena=np.array(arena),
+                                      representation=np.array(representation), fingerprint=np.array(fingerprint)))
 
 
 def write_source_weights(path: Path, W, names, patterns, arena: str, representation: str, fingerprint: str) -> None:

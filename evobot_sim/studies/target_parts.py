@@ -8,7 +8,6 @@ parts add up to the job; the timers are taken off afterwards, and the result is 
 """
 from __future__ import annotations
 
-import hashlib
 import time
 from pathlib import Path
 
@@ -21,11 +20,13 @@ from agents.som.knowledge_base import KnowledgeBase
 
 from evobot_sim.envs.evobot import EvoBotEnv
 from evobot_sim.robot.body import RobotHandle
+from evobot_sim.robot.drive import N_ACTIONS
 from evobot_sim.robot.ekf_update import LeanEKF
 from evobot_sim.robot.features import robot_spec
 from evobot_sim.robot.localization import PoseEstimator
 from evobot_sim.robot.sensors import IRSensors
 from evobot_sim.robot.world import World
+from evobot_sim.runner import file_sha256
 from evobot_sim.studies import planner_check, target_runs
 
 __all__ = ["PARTS", "Stopwatch", "random_kb", "timed_job"]
@@ -103,9 +104,9 @@ def random_kb(path: Path, representation: str, nodes: int, seed: int) -> str:
     """A knowledge base built from ``nodes`` random weight vectors (the advice's cost does not depend on
     what they learned), saved at ``path``; returns its sha256."""
     spec = robot_spec(representation)
-    kb = KnowledgeBase(5, spec.n_features, fingerprint=spec.fingerprint, seed=seed)
-    kb.build(np.random.default_rng(seed).random((nodes, 5 * spec.n_features)))
+    kb = KnowledgeBase(N_ACTIONS, spec.n_features, fingerprint=spec.fingerprint, seed=seed)
+    kb.build(np.random.default_rng(seed).random((nodes, N_ACTIONS * spec.n_features)))
     kb.save(path)
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+    return file_sha256(path)
 
 
