@@ -241,8 +241,14 @@ def _end_pool(pool: ProcessPoolExecutor, grace_s: float = 1.0, reap_s: float = 3
     """Stop ``pool`` without waiting for its jobs: cancel the queued ones, terminate the workers
     (SIGTERM, then SIGKILL after ``grace_s``), and let the executor wind down.  A killed worker
     is waited for until it is gone (at most ``reap_s``): tearing down a large process can take
-    longer than ``grace_s`` on a loaded machine, and none may outlive the run."""
+    longer than ``grace_s`` on a loaded machine, and none may outlive the run.
+
+    The executor's own manager thread joins the same workers when it sees them die, so the two
+    threads race for each ``waitpid``: the loser reads "no such child" and, until the winner
+    records the exit code, a dead worker still counts as a live child.  Waiting for the manager
+    thread to finish (it returns once it has joined every worker) closes that window."""
     procs = list((getattr(pool, "_processes", None) or {}).values())
+    manager = getattr(pool, "_executor_manager_thread", None)
     pool.shutdown(wait=False, cancel_futures=True)
     for p in procs:
         if p.is_alive():
@@ -252,6 +258,8 @@ def _end_pool(pool: ProcessPoolExecutor, grace_s: float = 1.0, reap_s: float = 3
         if p.is_alive():
             p.kill()
             p.join(reap_s)
+    if manager is not None:
+        manager.join(reap_s)
 
 
 def _call_counted(job: Job, report: Callable[[int], None] | None) -> dict:

@@ -84,3 +84,29 @@ def test_ctrl_c_ends_the_workers_and_keeps_the_finished_jobs(tmp_path):
     assert "interrupted; live children: 0" in out
     assert not any(_alive(pid) for pid in workers)
     assert len(list((folder / "jobs").glob("*.npz"))) == 1  # the finished job, kept for the rerun
+
+
+def _sleep(seconds: float) -> float:
+    time.sleep(seconds)
+    return seconds
+
+
+def test_end_pool_returns_only_after_every_worker_is_reaped():
+    """The executor's manager thread joins the workers too; _end_pool returns after it has, so no
+    dead worker is still counted as a live child (the race that made the Ctrl-C test flaky)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from evobot_sim.runner import _end_pool
+
+    pool = ProcessPoolExecutor(max_workers=2)
+    for _ in range(3):
+        pool.submit(_sleep, 300.0)
+    _wait_for(lambda: len(pool._processes) == 2 and all(p.is_alive() for p in pool._processes.values()))
+    time.sleep(0.5)  # both workers are inside a job
+    procs = list(pool._processes.values())
+    manager = pool._executor_manager_thread
+    _end_pool(pool)
+    assert not manager.is_alive()
+    assert all(p.exitcode is not None for p in procs)
+    assert not any(p in multiprocessing.active_children() for p in procs)
