@@ -1,4 +1,5 @@
-"""The opt-in scalar pose EKF against plain filterpy on seeded 900-step runs (1e-12), and its switch."""
+"""The scalar pose EKF (the estimator's default) against plain filterpy on seeded 900-step runs
+(1e-12); its numbers do not come from BLAS."""
 
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ def test_scalar_ekf_agrees_with_plain_filterpy_to_1e12_over_900_seeded_steps(noi
     travel, poses = _inputs(23)
     x0 = (0.3, 0.4, math.pi - 0.01)  # the heading crosses +-pi
     fast = PoseEstimator(0.098, 1 / 3, np.random.default_rng(4), noise, x0, ekf=ScalarPoseEKF)
-    ref = PoseEstimator(0.098, 1 / 3, np.random.default_rng(4), noise, x0)
+    ref = PoseEstimator(0.098, 1 / 3, np.random.default_rng(4), noise, x0, ekf=PoseEKF)
     ref.ekf.plain_filterpy = True  # filterpy's own predict and update
     assert type(fast.ekf) is ScalarPoseEKF and type(ref.ekf) is PoseEKF
     worst = 0.0
@@ -53,7 +54,8 @@ def test_position_only_update_agrees_too():
         np.testing.assert_allclose(a.P, b.P, rtol=0, atol=1e-12)
 
 
-def test_default_stays_filterpys_numbers(monkeypatch):
-    assert type(PoseEstimator(0.098, 1 / 3, np.random.default_rng(0)).ekf) is PoseEKF
-    monkeypatch.setenv("EVOBOT_EKF", "scalar")  # no hidden switch: the environment never picks the filter
-    assert type(PoseEstimator(0.098, 1 / 3, np.random.default_rng(0)).ekf) is PoseEKF
+def test_default_is_the_scalar_filter_and_no_environment_variable_picks_another(monkeypatch):
+    assert type(PoseEstimator(0.098, 1 / 3, np.random.default_rng(0)).ekf) is ScalarPoseEKF
+    monkeypatch.setenv("EVOBOT_EKF", "filterpy")  # no hidden switch: the environment never picks the filter
+    assert type(PoseEstimator(0.098, 1 / 3, np.random.default_rng(0)).ekf) is ScalarPoseEKF
+

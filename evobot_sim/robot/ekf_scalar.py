@@ -1,4 +1,4 @@
-"""The pose EKF's predict and updates on Python floats: the same filter, other rounding (opt-in).
+"""The pose EKF's predict and updates on scalars: the same filter, rounding in a fixed order.
 
 The paper's robot keeps its pose estimate with an extended Kalman filter (Karimpanal &
 Bouffanais, Sec. 4.2).  :class:`ScalarPoseMixin` gives
@@ -15,11 +15,12 @@ products written out for the 3-state unicycle:
 
 The numbers agree with filterpy's to rounding: ``tests/test_ekf_scalar.py`` runs both on
 seeded 900-step runs and requires states and covariances within 1e-12.  They are not
-bit-identical, because BLAS sums the products in another order, so episode logs change.
-The filter is therefore opt-in, chosen explicitly (``PoseEstimator(..., ekf=ScalarPoseEKF)``), never by
-the environment, so no cached study result depends on it.  filterpy's bookkeeping of
-``K``, ``S``, ``y`` and ``z`` is not kept. ``x``, ``P`` and the prior and posterior
-copies are kept.
+filterpy's bit for bit (its products are BLAS calls, whose rounding depends on the BLAS
+kernel; these sums are written out in one fixed order, so they do not).  This is the filter
+the estimator runs by default (``localization.ScalarPoseEKF``); ``compiled = True`` runs the
+same operations from :mod:`evobot_sim.robot.ekf_kernels`, bit for bit the Python floats here
+(``tests/test_ekf_kernels.py``).  filterpy's bookkeeping of ``K``, ``S``, ``y``, ``z``, ``F``
+and ``Q`` is not kept. ``x``, ``P`` and the prior and posterior copies are kept.
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from evobot_sim.robot.ekf_kernels import pose_predict, pose_updates
 
 __all__ = ["ScalarPoseMixin"]
 
@@ -47,16 +50,28 @@ def _scalar_update(x: list, P: list, k: int, z: float, r: float, wrap: bool) -> 
 
 
 class ScalarPoseMixin:
-    """``PoseEKF``'s predict and updates on Python floats (module docstring); the same interface.
+    """``PoseEKF``'s predict and updates on scalars (module docstring); the same interface.
 
     Mixed in before ``PoseEKF``, whose attributes (``x``, ``P``, ``noise``, ``R``, ...) it uses.
+    ``compiled = True`` (the default) runs :mod:`evobot_sim.robot.ekf_kernels`, the same
+    operations in the same order, compiled; ``False`` runs the Python floats below (the
+    readable reference; ``tests/test_ekf_kernels.py`` checks both agree bit for bit).
     """
+
+    #: run the compiled kernels (False: the Python-float reference below, the same numbers)
+    compiled = True
 
     def predict_odometry(self, d_left: float, d_right: float, dt: float) -> None:
         frac, b, dt = self.noise.odom_frac, self.track_width, float(dt)
         dl, dr = float(d_left), float(d_right)
-        var_l = (frac * dl) ** 2 + self._floor_var
-        var_r = (frac * dr) ** 2 + self._floor_var
+        if self.compiled:
+            self.x, self.P, v, w = pose_predict(self.x, self.P, dl, dr, dt, frac, self._floor_var, b)
+            self.dt, self._vw = dt, (v, w)
+            self.x_prior, self.P_prior = self.x.copy(), self.P.copy()
+            return
+        ql, qr = frac * dl, frac * dr
+        var_l = ql * ql + self._floor_var
+        var_r = qr * qr + self._floor_var
         dt2 = dt * dt
         m00 = (var_l + var_r) / 4.0 / dt2
         m01 = (var_r - var_l) / (2.0 * b) / dt2
@@ -81,23 +96,32 @@ class ScalarPoseMixin:
         self.P = np.array(Pn)
         self.x_prior, self.P_prior = self.x.copy(), self.P.copy()
 
-    def _scalar_updates(self, measurements) -> None:
-        x = [v for (v,) in self.x.tolist()]
-        P = self.P.tolist()
-        for k, z, r, wrap in measurements:
-            _scalar_update(x, P, k, float(z), r, wrap)
-        x[2] = math.remainder(x[2], _TWO_PI)
-        self.x = np.array([[x[0]], [x[1]], [x[2]]])
-        self.P = np.array(P)
+    def _scalar_updates(self, heading: bool, yaw: float, r_yaw: float, fix: bool, xy, r_x: float,
+                        r_y: float) -> None:
+        """The heading (if ``heading``), then the fix's x and y (if ``fix``), then the wrap."""
+        fx, fy = (float(xy[0]), float(xy[1])) if fix else (0.0, 0.0)
+        if self.compiled:
+            self.x, self.P = pose_updates(self.x, self.P, heading, float(yaw), r_yaw, fix, fx, fy, r_x, r_y)
+        else:
+            x = [v for (v,) in self.x.tolist()]
+            P = self.P.tolist()
+            if heading:
+                _scalar_update(x, P, 2, float(yaw), r_yaw, True)
+            if fix:
+                _scalar_update(x, P, 0, fx, r_x, False)
+                _scalar_update(x, P, 1, fy, r_y, False)
+            x[2] = math.remainder(x[2], _TWO_PI)
+            self.x = np.array([[x[0]], [x[1]], [x[2]]])
+            self.P = np.array(P)
         self.x_post, self.P_post = self.x.copy(), self.P.copy()
 
     def update_heading(self, yaw: float) -> None:
-        self._scalar_updates(((2, yaw, self.R[0, 0], True),))
+        self._scalar_updates(True, yaw, float(self.R[0, 0]), False, None, 0.0, 0.0)
 
     def update_position(self, xy) -> None:
         R = self._R_xy
-        self._scalar_updates(((0, xy[0], R[0, 0], False), (1, xy[1], R[1, 1], False)))
+        self._scalar_updates(False, 0.0, 0.0, True, xy, float(R[0, 0]), float(R[1, 1]))
 
     def update_heading_position(self, yaw: float, xy) -> None:
         R = self._R_fix
-        self._scalar_updates(((2, yaw, R[0, 0], True), (0, xy[0], R[1, 1], False), (1, xy[1], R[2, 2], False)))
+        self._scalar_updates(True, yaw, float(R[0, 0]), True, xy, float(R[1, 1]), float(R[2, 2]))

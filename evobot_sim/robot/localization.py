@@ -38,21 +38,22 @@ ground truth).  ``yaw_sigma_rad`` defaults to ``evobot_sim/params/evobot.json``
 (:mod:`evobot_sim.robot.params`); :meth:`LocalizationNoise.fitted` takes every number from it.
 The filter assumes the same numbers it is fed (a matched filter).
 
-Cost: one control step is one ``predict`` and one ``update`` (filterpy's equations, through
-:class:`evobot_sim.robot.ekf_update.LeanEKF`); around them everything is scalar arithmetic on
-Python floats (``F``, ``V``, ``M``, ``u`` and ``z`` preallocated and written in place, ``x``
-moved in place, the heading wrapped with ``math.remainder`` before the prior is copied and
-after the update in ``x`` and in the fresh ``x_post``), in the same order of operations as the
-matrix form, so the numbers are bit for bit those of the plain form (``tests/test_localization.py``
-against a reference that builds every matrix afresh; ``tests/test_env_overhead.py`` and
-``tests/test_ekf_update.py`` every attribute of filterpy's bookkeeping over seeded 900-step runs).
-The step's noise comes from one ``standard_normal`` call, scaled as ``rng.normal(0, sigma)``
-scales it (``0 + sigma z``); :meth:`PoseEstimator.predict` and :meth:`PoseEstimator.correct` take
-those numbers from a caller that draws them itself (the env draws the IR's with them,
-:meth:`PoseEstimator.draws` says how many).  The products of matrices stay numpy products
-(``V.dot(M).dot(V.T)`` here, the BLAS calls of ``@``): a scalar sum rounds differently.  That
-scalar form is :mod:`evobot_sim.robot.ekf_scalar`, opt-in with ``PoseEstimator(..., ekf=ScalarPoseEKF)`` (within
-1e-12 of filterpy, not bit for bit).  ``docs/env_overhead.md`` has the measured breakdown.
+Cost and numbers: one control step is one ``predict`` and one ``update``.  The filter the
+estimator runs by default is :class:`ScalarPoseEKF`: the same equations with the 3-state
+products written out on scalars in a fixed order and compiled
+(:mod:`evobot_sim.robot.ekf_scalar`, :mod:`evobot_sim.robot.ekf_kernels`).  It agrees with
+filterpy's own ``predict``/``update`` to 1e-12 over seeded 900-step runs
+(``tests/test_ekf_scalar.py``), and it calls no BLAS, so its numbers do not depend on the
+machine's BLAS kernel: :class:`PoseEKF`'s ``numpy.dot`` products of 3 x 3 matrices do (under
+OpenBLAS's Haswell and Sandybridge kernels, FMA or not, 600 seeded env steps end with other
+estimates).  :class:`PoseEKF` stays the filterpy form: filterpy's equations through
+:class:`evobot_sim.robot.ekf_update.LeanEKF`, bit for bit filterpy's numbers on a given BLAS
+(``tests/test_ekf_update.py``; ``PoseEstimator(..., ekf=PoseEKF)``).  Around the filter
+everything is scalar arithmetic on Python floats.  The step's noise comes from one
+``standard_normal`` call, scaled as ``rng.normal(0, sigma)`` scales it (``0 + sigma z``);
+:meth:`PoseEstimator.predict` and :meth:`PoseEstimator.correct` take those numbers from a
+caller that draws them itself (the env draws the IR's with them, :meth:`PoseEstimator.draws`
+says how many).  ``docs/env_overhead.md`` has the measured breakdown.
 """
 
 from __future__ import annotations
@@ -306,12 +307,12 @@ def dead_reckon(pose, d_left: float, d_right: float, track_width: float) -> np.n
 
 
 class ScalarPoseEKF(ScalarPoseMixin, PoseEKF):
-    """:class:`PoseEKF` on Python floats: opt-in (``PoseEstimator(..., ekf=ScalarPoseEKF)``), within 1e-12,
-    not bit for bit, so no study uses it (a study's cached results must not depend on a hidden switch)."""
+    """:class:`PoseEKF` on scalars in a fixed order, compiled: the estimator's default (module
+    docstring); within 1e-12 of filterpy, independent of the BLAS kernel."""
 
 
 class PoseEstimator:
-    """Simulated localisation sensors + :class:`PoseEKF`, one call per control step.
+    """Simulated localisation sensors + the pose EKF (:class:`ScalarPoseEKF`), one call per control step.
 
     Parameters
     ----------
@@ -323,13 +324,14 @@ class PoseEstimator:
     x0 : sequence of float
         True initial pose (the filter starts there).
     ekf : type, optional
-        The filter class: :class:`PoseEKF` (filterpy's numbers), or :class:`ScalarPoseEKF` (opt-in, for benchmarks).
+        The filter class: :class:`ScalarPoseEKF` (the default), or :class:`PoseEKF` (filterpy's
+        own numbers, on the machine's BLAS).
     """
 
     def __init__(self, track_width: float, control_dt: float, rng: np.random.Generator,
                  noise: LocalizationNoise | None = None, x0=(0.0, 0.0, 0.0), ekf: type | None = None):
         self.noise = noise or LocalizationNoise()
-        self.ekf = (ekf or PoseEKF)(track_width, self.noise, x0)
+        self.ekf = (ekf or ScalarPoseEKF)(track_width, self.noise, x0)
         self.control_dt = float(control_dt)
         self.rng = rng
         hz = self.noise.fix_hz
