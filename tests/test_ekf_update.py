@@ -11,7 +11,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 
 from evobot_sim.robot import ekf_update
 from evobot_sim.robot.ekf_update import LeanEKF
-from evobot_sim.robot.localization import LocalizationNoise, PoseEstimator
+from evobot_sim.robot.localization import LocalizationNoise, PoseEKF, PoseEstimator
 from evobot_sim.robot.localization_profiles import make_estimator
 
 _SAVED = ("x", "P", "x_prior", "P_prior", "x_post", "P_post", "z", "K", "S", "SI", "y")
@@ -27,8 +27,8 @@ def _seeded_inputs(seed, n=900):
 def _pair(profile, noise, x0, seed):
     """The same estimator twice, one of them on filterpy's own update."""
     if profile == "tracked":
-        lean = PoseEstimator(0.098, 1 / 3, np.random.default_rng(seed), noise, x0)
-        plain = PoseEstimator(0.098, 1 / 3, np.random.default_rng(seed), noise, x0)
+        lean = PoseEstimator(0.098, 1 / 3, np.random.default_rng(seed), noise, x0, ekf=PoseEKF)
+        plain = PoseEstimator(0.098, 1 / 3, np.random.default_rng(seed), noise, x0, ekf=PoseEKF)
     else:
         lean = make_estimator(profile, 0.098, 1 / 3, np.random.default_rng(seed), x0=x0)
         plain = make_estimator(profile, 0.098, 1 / 3, np.random.default_rng(seed), x0=x0)

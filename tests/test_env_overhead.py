@@ -27,7 +27,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from evobot_sim.cli import main
 from evobot_sim.commands import bench_env_stages as stages
 from evobot_sim.envs.evobot import EvoBotEnv
-from evobot_sim.robot.localization import LocalizationNoise, PoseEstimator, wrap_angle
+from evobot_sim.robot.localization import LocalizationNoise, PoseEKF, PoseEstimator, wrap_angle
 
 
 def _same(a, b, where):
@@ -156,7 +156,7 @@ def test_ekf_bookkeeping_equals_plain_filterpy_over_900_seeded_steps(noise):
     travel = rng.uniform(-0.05, 0.05, (900, 2))
     poses = np.c_[rng.uniform(0.0, 1.8, (900, 2)), rng.uniform(-math.pi, math.pi, 900)]
     x0 = (0.3, 0.4, math.pi - 0.01)
-    est = PoseEstimator(0.098, 1 / 3, np.random.default_rng(4), noise, x0)
+    est = PoseEstimator(0.098, 1 / 3, np.random.default_rng(4), noise, x0, ekf=PoseEKF)  # filterpy's form
     ref = _PlainEKF(0.098, noise, x0)
     ekf = est.ekf
     for (dl, dr), true in zip(travel, poses):

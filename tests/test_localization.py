@@ -219,7 +219,7 @@ def _synthetic(n=600, seed=11):
 def test_pose_estimator_equals_plain_filterpy_bit_for_bit(noise):
     travel, poses = _synthetic()
     x0 = (0.3, 0.4, math.pi - 0.01)
-    est = PoseEstimator(0.098, 1 / 3, np.random.default_rng(4), noise, x0)
+    est = PoseEstimator(0.098, 1 / 3, np.random.default_rng(4), noise, x0, ekf=PoseEKF)  # filterpy's form
     ref = _RefPoseEKF(0.098, noise, x0)
     seen = {}
     ekf = est.ekf

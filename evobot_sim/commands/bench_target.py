@@ -18,7 +18,7 @@ Parts, by the function whose calls are timed:
 =====================  =====================================================================
 physics                ``World.step`` (motor command + 80 sub-steps), the rays, the base pose
 encoders               ``RobotHandle.wheel_angle_pair``
-EKF                    ``LeanEKF.predict`` / ``update`` (filterpy's equations)
+EKF                    the EKF's predict and updates (``ScalarPoseMixin``; ``LeanEKF``'s)
 localisation           the estimator's step around the EKF (odometry noise, the fix)
 noise draws            ``EvoBotEnv._draws``
 IR model               ``EvoBotEnv._sense_ir`` (the range model on the rays' distances)

@@ -21,6 +21,7 @@ from agents.som.knowledge_base import KnowledgeBase
 from evobot_sim.envs.evobot import EvoBotEnv
 from evobot_sim.robot.body import RobotHandle
 from evobot_sim.robot.drive import N_ACTIONS
+from evobot_sim.robot.ekf_scalar import ScalarPoseMixin
 from evobot_sim.robot.ekf_update import LeanEKF
 from evobot_sim.robot.features import robot_spec
 from evobot_sim.robot.localization import PoseEstimator
@@ -67,6 +68,7 @@ def _targets() -> list[tuple[object, str, str]]:
     out = [(World, "step", "physics"), (IRSensors, "true_distance_list", "physics"),
            (RobotHandle, "pose2d_and_frame", "physics"), (RobotHandle, "wheel_angle_pair", "encoders"),
            (LeanEKF, "predict", "EKF"), (LeanEKF, "update", "EKF"),
+           (ScalarPoseMixin, "predict_odometry", "EKF"), (ScalarPoseMixin, "_scalar_updates", "EKF"),
            (PoseEstimator, "step", "localisation"), (PoseEstimator, "predict", "localisation"),
            (PoseEstimator, "correct", "localisation"),
            (EvoBotEnv, "_draws", "noise draws"), (EvoBotEnv, "_sense_ir", "IR model"),
