@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 import pytest
@@ -134,3 +135,39 @@ def test_the_demos_floor_line_uses_the_rates_from_before_and_after_the_run():
     assert out["raw_steps_per_s"] == 1e9 and len(out["raw_steps_per_s_measured"]) == 2
     assert out["stages_s"]["physics"] == pytest.approx(600 / 1e9)  # the stages split at the same rate
     assert "the fastest taken" in line
+
+
+def test_jobs_from_the_cache_are_not_in_the_floor():
+    # a rerun that made 600 of its 1,000 control steps (the rest read from the cache)
+    out, line = floor_report(600, 2, 3.0, 100.0, cached_steps=400)
+    assert out["floor_s"] == 3.0 and out["floor_multiple"] == 1.0 and out["control_steps_cached"] == 400
+    assert "400 control steps of jobs from the cache not counted" in line
+    out, line = floor_report(0, 2, 5.0, 100.0, cached_steps=1000)  # a rerun entirely from the cache
+    assert math.isnan(out["floor_multiple"]) and "no physics floor" in line and "nan" not in line
+    with pytest.raises(InputError):
+        floor_report(10, 2, 1.0, 1.0, cached_steps=-1)
+    # the demo counts the steps its stages ran, not the studies' totals
+    from evobot_sim.commands.demo import physics_floor
+    from evobot_sim.studies.robot_config import RobotStudyConfig
+
+    summaries = {"a": {"control_steps": 1000, "stages": {"exploration": [0.0, 0], "target runs": [4.0, 600]}}}
+    out, line = physics_floor(summaries, {"a": RobotStudyConfig(physics="fast")}, 2, 3.0, start_rate=1e9)
+    assert out["control_steps"] == 600 and out["control_steps_cached"] == 400
+
+    out, line = physics_floor({"a": {"control_steps": 1000, "stages": {"target runs": [0.0, 0]}}},
+                              {"a": RobotStudyConfig(physics="fast")}, 2, 3.0, start_rate=1e9)
+    assert line == "wall 3.0 s; no physics ran (every job came from the cache): no physics floor"
+    assert out["raw_steps_per_s"] == 1e9 and out["control_steps_cached"] == 1000
+
+
+def test_a_studys_stages_count_no_steps_for_jobs_from_the_cache():
+    from evobot_sim.runner import JobTime
+    from evobot_sim.studies.robot_study import stages
+
+    ran, cached = JobTime("x", 2.0, 2.0, False), JobTime("y", 0.0, 0.0, True)
+    results = [{"steps": [100]}, {"steps": [30, 20]}, {"steps": [7]}]
+    st = stages({"steps": 500}, results, 1, [cached, ran, cached, ran, ran], {"report": 1.5})
+    assert st["exploration"] == [0.0, 0] and st["checks"] == [2.0, 100]
+    assert st["target runs"] == [2.0, 7] and st["replay"] == [2.0, 0] and st["report"] == [1.5, 0]
+    st = stages({"steps": 500}, results, 1, [ran] * 5, {})
+    assert st["exploration"] == [2.0, 500] and st["target runs"] == [4.0, 57]

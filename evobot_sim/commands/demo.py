@@ -247,14 +247,16 @@ def physics_floor(summaries: dict, configs: dict, workers: int, wall_s: float,
     from evobot_sim.robot.floor import measured_floor
 
     cfg = next(iter(configs.values()))
-    steps = sum(int(s.get("control_steps", 0)) for s in summaries.values())
+    total = sum(int(s.get("control_steps", 0)) for s in summaries.values())
     stages: dict[str, list] = {}  # every study's stages, summed: [seconds, control steps]
     for s in summaries.values():
         for name, (seconds, n) in s.get("stages", {}).items():
             stages.setdefault(name, [0.0, 0])
             stages[name][0] += seconds
             stages[name][1] += n
-    return measured_floor(steps, workers, wall_s, cfg.physics, cfg.arena, before=start_rate, stages=stages)
+    run = sum(n for _, n in stages.values()) if stages else total  # the control steps this run made
+    return measured_floor(run, workers, wall_s, cfg.physics, cfg.arena, before=start_rate, stages=stages,
+                          cached_steps=total - run)
 
 
 def _ci(hw) -> str:

@@ -98,7 +98,8 @@ DRIFT = 0.15
 
 
 def floor_report(control_steps: int, workers: int, wall_s: float, rate: float,
-                 stages: Mapping[str, float] | None = None, measured: Sequence[float] = ()) -> tuple[dict, str]:
+                 stages: Mapping[str, float] | None = None, measured: Sequence[float] = (),
+                 cached_steps: int = 0) -> tuple[dict, str]:
     """A run's wall time against its physics floor ``control_steps / (workers x rate)``.
 
     ``stages``: optional seconds per stage summed over the workers (e.g. physics, EKF,
@@ -112,18 +113,30 @@ def floor_report(control_steps: int, workers: int, wall_s: float, rate: float,
     fastest (:func:`floor_rate`): they go into the summary (``raw_steps_per_s_measured``) and the line,
     which also says when they differ by more than :data:`DRIFT` (a shared machine whose speed drifted:
     the multiple is then uncertain by about as much).
+
+    ``control_steps`` are the steps of physics this run made; ``cached_steps``, those of the jobs it read
+    from the cache instead (no physics ran for them: they are not in the floor, and the line says how many;
+    a run that made none has no floor, ``floor_multiple`` NaN).
     """
-    if control_steps < 0 or workers < 1 or not rate > 0 or not wall_s >= 0:
-        raise InputError(f"floor needs control_steps >= 0, workers >= 1, rate > 0, wall >= 0; got "
-                         f"{control_steps!r}, {workers!r}, {rate!r}, {wall_s!r}")
+    if control_steps < 0 or cached_steps < 0 or workers < 1 or not rate > 0 or not wall_s >= 0:
+        raise InputError(f"floor needs control_steps, cached_steps >= 0, workers >= 1, rate > 0, wall >= 0; got "
+                         f"{control_steps!r}, {cached_steps!r}, {workers!r}, {rate!r}, {wall_s!r}")
     floor = control_steps / (workers * rate)
     multiple = wall_s / floor if floor > 0 else float("nan")
     out = {"control_steps": int(control_steps), "workers": int(workers), "raw_steps_per_s": float(rate),
            "floor_s": floor, "wall_s": float(wall_s), "floor_multiple": multiple}
-    line = (f"wall {wall_s:.1f} s = {multiple:.2f}x the physics floor ({control_steps:,} control steps / "
-            f"({workers} workers x {rate:.0f} raw steps/s) = {floor:.1f} s)")
+    if control_steps == 0:
+        line = f"wall {wall_s:.1f} s; no physics ran (every job came from the cache): no physics floor"
+    else:
+        line = (f"wall {wall_s:.1f} s = {multiple:.2f}x the physics floor ({control_steps:,} control steps / "
+                f"({workers} workers x {rate:.0f} raw steps/s) = {floor:.1f} s)")
+    if cached_steps:
+        out["control_steps_cached"] = int(cached_steps)
+        if control_steps:
+            line += f"; {cached_steps:,} control steps of jobs from the cache not counted"
     if len(measured) > 1:
         out["raw_steps_per_s_measured"] = [float(r) for r in measured]
+    if len(measured) > 1 and control_steps:
         line += f"; raw steps/s {' at the start, '.join(f'{r:.0f}' for r in measured)} at the end, the fastest taken"
         drift = max(measured) / min(measured) - 1.0
         if drift > DRIFT:
@@ -133,7 +146,8 @@ def floor_report(control_steps: int, workers: int, wall_s: float, rate: float,
         st["pool overhead"] = workers * wall_s - sum(st.values())
         out["stages_s"] = st
         busy = workers * wall_s
-        line += "; " + ", ".join(f"{k} {v:.1f} s ({100 * v / busy:.0f} %)" for k, v in st.items())
+        if control_steps:
+            line += "; " + ", ".join(f"{k} {v:.1f} s ({100 * v / busy:.0f} %)" for k, v in st.items())
     return out, line
 
 
@@ -163,11 +177,14 @@ def physics_stages(stages: Mapping[str, tuple[float, int]], rate: float) -> dict
 
 def measured_floor(control_steps: int, workers: int, wall_s: float, physics: str, arena="evobot",
                    seconds: float = 2.0, before: float | None = None,
-                   stages: Mapping[str, tuple[float, int]] | None = None) -> tuple[dict, str]:
+                   stages: Mapping[str, tuple[float, int]] | None = None, cached_steps: int = 0) -> tuple[dict, str]:
     """:func:`floor_report` of a run that just ended, at the raw rate measured now (:func:`raw_rate`, ``seconds``
     of wall clock on the run's arena and physics profile) or ``before`` it started, whichever is faster;
     ``stages`` (``{name: (seconds, control steps)}``) split at that rate (:func:`physics_stages`)."""
-    rates = [*([] if before is None else [before]), raw_rate(physics, seconds=seconds, arena=arena).rate]
+    if control_steps == 0 and before is not None:  # nothing ran (all from the cache): no second measurement
+        rates = [before]
+    else:
+        rates = [*([] if before is None else [before]), raw_rate(physics, seconds=seconds, arena=arena).rate]
     rate = floor_rate(rates)
     return floor_report(control_steps, workers, wall_s, rate, stages=None if stages is None else
-                        physics_stages(stages, rate), measured=rates)
+                        physics_stages(stages, rate), measured=rates, cached_steps=cached_steps)

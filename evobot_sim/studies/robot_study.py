@@ -210,20 +210,21 @@ def _split(flat: list, groups: list[list]) -> list[list]:
 
 def stages(explored: dict, results: list[dict], n_checks: int, times: list[JobTime], here: dict) -> dict:
     """Where a study's time went, by stage: ``[seconds, control steps]`` of its jobs where they ran (the
-    exploration, the checks, the target runs, the replay; 0 s for a job from the cache), then the seconds of
-    the work done ``here`` in this process (no physics steps counted there).  A command that knows the machine's
-    raw rate splits each stage's physics from the rest (:func:`evobot_sim.robot.floor.floor_report`)."""
+    exploration, the checks, the target runs, the replay; a job from the cache counts neither its seconds nor
+    its steps: no physics ran for it), then the seconds of the work done ``here`` in this process (no physics
+    steps counted there).  A command that knows the machine's raw rate splits each stage's physics from the
+    rest (:func:`evobot_sim.robot.floor.floor_report`)."""
     k = 1 + len(results)  # times: the exploration, then the checks' and target runs' jobs, then the replay
 
-    def steps(rs) -> int:
-        return sum(int(np.sum(r["steps"])) for r in rs if "steps" in r)
+    def steps(rs, ts) -> int:
+        return sum(int(np.sum(r["steps"])) for r, t in zip(rs, ts) if "steps" in r and not t.cached)
 
     def wall(ts) -> float:
         return round(sum(t.wall_s for t in ts), 3)
 
-    out = {"exploration": [wall(times[:1]), int(explored["steps"])],
-           "checks": [wall(times[1:1 + n_checks]), steps(results[:n_checks])],
-           "target runs": [wall(times[1 + n_checks:k]), steps(results[n_checks:])],
+    out = {"exploration": [wall(times[:1]), 0 if times[0].cached else int(explored["steps"])],
+           "checks": [wall(times[1:1 + n_checks]), steps(results[:n_checks], times[1:1 + n_checks])],
+           "target runs": [wall(times[1 + n_checks:k]), steps(results[n_checks:], times[1 + n_checks:k])],
            "replay": [wall(times[k:]), 0]}
     return {**out, **{name: [round(s, 3), 0] for name, s in here.items()}}
 
