@@ -1,22 +1,9 @@
 """Run independent jobs on a local process pool or on Ray, with on-disk results so a killed sweep resumes.
 
 A *job* is a picklable ``(function, kwargs)`` pair whose result is a dict of numpy arrays
-and JSON-able values.  Each job has a key (:func:`job_key`): a hash of everything its
-result depends on —
-
-* the function's name and its kwargs (which include the seed and the whole config);
-* the **content** (SHA-256) of every file its kwargs name: any string in the kwargs, at
-  any depth, that is the path of an existing file (an arena ``.toml`` given by path, a
-  knowledge base, a weights file), so editing such a file in place recomputes the jobs
-  that read it and only those;
-* the **code version** (:func:`code_version`): a hash of the sources of ``agents``,
-  ``arena`` and ``evobot_sim`` and of the data they ship (packaged arenas, the URDF, the
-  fitted parameters), and the versions of the packages that shape results (numpy,
-  pybullet, filterpy, gymnasium).
-
-A finished job's result is written atomically to ``<folder>/jobs/<key>.npz`` as soon as it
-arrives; a later run with the same folder loads it instead of recomputing, and a job with
-any changed input gets a different key, so stale results are never reused.
+and JSON-able values, cached under its key (:mod:`evobot_sim.job_cache`: the function, its
+kwargs, the content of every file they name, and the code version), so stale results are
+never reused and a killed sweep resumes.
 
 Progress: one bar counts finished jobs; a job that declares ``units`` (e.g. its
 episodes) and calls :func:`report_progress` as it goes also moves a second bar, so an
@@ -54,112 +41,25 @@ Backends
 
 from __future__ import annotations
 
-import functools
-import hashlib
-import json
 import multiprocessing
-import os
 import time
+from collections import deque
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
 from tqdm.auto import tqdm
 
-from agents.io.atomic import atomic_write_bytes
-from agents.io.npz import npz_bytes
 
 from evobot_sim.blas_threads import one_blas_thread, single_threaded_blas
 from evobot_sim.errors import InputError
+from evobot_sim.job_cache import Job, _digest_tree, _load, _save, code_version, file_sha256, job_key  # noqa: F401
 
-__all__ = ["Job", "JobTime", "job_key", "code_version", "file_sha256", "run_jobs", "report_progress", "BACKENDS", "ray_available", "single_threaded_blas",
+__all__ = ["Job", "JobTime", "job_key", "code_version", "file_sha256", "run_jobs", "run_jobs_then", "report_progress", "BACKENDS", "ray_available", "single_threaded_blas",
            "ray_session"]
 
 BACKENDS = ("process", "ray")
-
-
-@dataclass(frozen=True)
-class Job:
-    fn: Callable[..., dict]
-    kwargs: dict
-    label: str = ""
-    units: int = 0  # work units the job reports through report_progress (0: none); not in its key
-
-
-_RESULT_PACKAGES = ("numpy", "pybullet", "filterpy", "gymnasium")
-
-
-def _digest_tree(roots: list[Path], patterns: tuple[str, ...]) -> str:
-    h = hashlib.sha256()
-    for root in roots:
-        for pat in patterns:
-            for f in sorted(root.rglob(pat)):
-                if "__pycache__" in f.parts:
-                    continue
-                h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
-    return h.hexdigest()
-
-
-@functools.lru_cache(maxsize=1)
-def code_version() -> str:
-    """Hash of the three packages' sources and shipped data, and of the result-shaping package versions."""
-    from importlib import metadata, util
-
-    roots = []
-    for pkg in ("agents", "arena", "evobot_sim", "evobot_sim.assets"):
-        spec = util.find_spec(pkg)
-        roots += [Path(p) for p in (spec.submodule_search_locations or [])] if spec else []
-    versions = []
-    for name in _RESULT_PACKAGES:
-        try:
-            versions.append(f"{name}={metadata.version(name)}")
-        except metadata.PackageNotFoundError:
-            versions.append(f"{name}=none")
-    return _digest_tree(roots, ("*.py", "*.toml", "*.urdf", "*.json")) + ";" + ",".join(versions)
-
-
-def file_sha256(path: str | os.PathLike) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
-def _files_in(obj, out: set[str]) -> set[str]:
-    """Every string in ``obj`` (dicts, lists, at any depth) that is the path of an existing file."""
-    if isinstance(obj, str):
-        if obj and len(obj) < 4096 and os.path.isfile(obj):
-            out.add(obj)
-    elif isinstance(obj, dict):
-        for v in obj.values():
-            _files_in(v, out)
-    elif isinstance(obj, (list, tuple)):
-        for v in obj:
-            _files_in(v, out)
-    return out
-
-
-def job_key(job: Job) -> str:
-    """The job's cache key: function, kwargs, the content of every file they name, and the code version."""
-    files = {f: file_sha256(f) for f in sorted(_files_in(job.kwargs, set()))}
-    blob = json.dumps({"fn": f"{job.fn.__module__}.{job.fn.__qualname__}", "kwargs": job.kwargs, "files": files,
-                       "code": code_version()}, sort_keys=True, default=str).encode()
-    return hashlib.sha256(blob).hexdigest()[:20]
-
-
-def _save(path: Path, result: dict) -> None:
-    arrays = {k: np.asarray(v) for k, v in result.items() if isinstance(v, np.ndarray)}
-    meta = {k: v for k, v in result.items() if not isinstance(v, np.ndarray)}
-    atomic_write_bytes(path, npz_bytes(__meta__=np.array(json.dumps(meta, default=str)), **arrays))
-
-
-def _load(path: Path) -> dict | None:
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            out = {k: z[k] for k in z.files if k != "__meta__"}
-            out.update(json.loads(str(z["__meta__"])))
-        return out
-    except Exception:  # a damaged cache entry is recomputed, never trusted
-        return None
 
 
 _SECONDS = "__job_seconds__"  # the key a result carries its job's (wall, CPU) seconds under, back to run_jobs
@@ -217,18 +117,23 @@ def _call_single(job: Job) -> dict:
         return _call(job)
 
 
-def _run_process(jobs: list[Job], todo: list[int], workers: int, finish, units_bar=None) -> None:
+def _run_process(jobs: list[Job], todo: list[int], workers: int, finish, units_bar=None, more=None) -> None:
     """The jobs on a process pool.  Interrupted (Ctrl-C) or failing, the pool is ended at once:
     queued jobs cancelled, running workers terminated (:func:`_end_pool`); every job that had
-    finished is already in the cache, so a rerun resumes from there."""
+    finished is already in the cache, so a rerun resumes from there.  ``more(i)``: the indices of
+    jobs (appended to ``jobs``) to submit once job ``i`` has finished (:func:`run_jobs_then`)."""
     counter = multiprocessing.Value("q", 0) if units_bar is not None else None
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), initializer=_worker_init, initargs=(counter,))
+    size = workers if more is not None else min(workers, len(todo))
+    pool = ProcessPoolExecutor(max_workers=size, initializer=_worker_init, initargs=(counter,))
     try:
         pending = {pool.submit(_call, jobs[i]): i for i in todo}
         while pending:
             done, _ = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
             for f in done:
-                finish(pending.pop(f), f.result())
+                i = pending.pop(f)
+                finish(i, f.result())
+                for j in (more(i) if more is not None else ()):
+                    pending[pool.submit(_call, jobs[j])] = j
             if counter is not None:
                 units_bar.update(counter.value - units_bar.n)
     except BaseException:
@@ -302,6 +207,47 @@ def run_jobs(jobs: list[Job], folder: str | Path | None = None, workers: int = 2
     only): the cluster to run on (see :mod:`evobot_sim.ray_backend`); None: ``RAY_ADDRESS``,
     else a private local Ray.  ``times``: a list that gets one :class:`JobTime` per job, in job order.
     """
+    return _run_all(list(jobs), folder, workers, progress, desc, backend, unit, ray_address, times, None)[0]
+
+
+def run_jobs_then(jobs: list[Job], then: Callable[[int, dict], list[Job]], folder: str | Path | None = None,
+                  workers: int = 2, progress: bool = True, desc: str = "jobs", backend: str = "process",
+                  ray_address: str | None = None, times: list[JobTime] | None = None
+                  ) -> tuple[list[dict], list[list[dict]]]:
+    """:func:`run_jobs` of ``jobs`` and of the follow-up jobs ``then(i, result)`` returns for each, in one pool.
+
+    ``then`` is called in this process as soon as job ``i`` has finished (or was read from the cache), e.g. to
+    write the files its follow-ups read; they start as soon as a worker is free, not after the slowest of
+    ``jobs``.  Returns the results of ``jobs`` and, for each, its follow-ups' in their order; ``times`` gets
+    the JobTimes of ``jobs``, then each job's follow-ups' in turn.  The results are those of two
+    :func:`run_jobs` calls (every job seeds itself); on Ray the two stages run one after the other.
+    """
+    jobs = list(jobs)
+    if backend == "ray":
+        t1, t2 = [], []
+        first = run_jobs(jobs, folder, workers, progress, desc, backend, ray_address=ray_address, times=t1)
+        follow = [then(i, r) for i, r in enumerate(first)]
+        flat = run_jobs([j for js in follow for j in js], folder, workers, progress, desc, backend,
+                        ray_address=ray_address, times=t2)
+        of, k = [], 0
+        for js in follow:
+            of.append(list(range(k, k + len(js))))
+            k += len(js)
+        if times is not None:
+            times += t1 + t2
+        return first, [[flat[j] for j in idx] for idx in of]
+    n = len(jobs)
+    flat_times: list[JobTime] = []
+    results, of = _run_all(jobs, folder, workers, progress, desc, backend, "units", ray_address, flat_times, then)
+    if times is not None:
+        times += flat_times[:n] + [flat_times[j] for i in range(n) for j in of[i]]
+    return results[:n], [[results[j] for j in of[i]] for i in range(n)]
+
+
+def _run_all(jobs: list[Job], folder, workers: int, progress: bool, desc: str, backend: str, unit: str,
+             ray_address, times: list[JobTime] | None, then) -> tuple[list[dict], dict[int, list[int]]]:
+    """The engine of :func:`run_jobs` and :func:`run_jobs_then`: ``jobs`` grows by the follow-ups of
+    ``then`` (not on Ray); returns every result and, per first job, the indices of its follow-ups."""
     global _PROGRESS
     if workers < 1:
         raise InputError(f"workers must be >= 1, got {workers}")
@@ -309,21 +255,24 @@ def run_jobs(jobs: list[Job], folder: str | Path | None = None, workers: int = 2
         raise InputError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if ray_address and backend != "ray":
         raise InputError(f"--ray-address {ray_address}: needs --backend ray")
+    n_first = len(jobs)
     results: list[dict | None] = [None] * len(jobs)
     cache = Path(folder) / "jobs" if folder is not None else None
-    todo = []
-    for i, job in enumerate(jobs):
-        if cache is not None and (cache / f"{job_key(job)}.npz").exists():
-            results[i] = _load(cache / f"{job_key(job)}.npz")
-        if results[i] is None:
-            todo.append(i)
+
+    def cached(i: int) -> bool:
+        if cache is not None and (cache / f"{job_key(jobs[i])}.npz").exists():
+            results[i] = _load(cache / f"{job_key(jobs[i])}.npz")
+        return results[i] is not None
+
+    todo = [i for i in range(len(jobs)) if not cached(i)]
     bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc=desc, disable=not progress, leave=False)
     units = sum(jobs[i].units for i in todo)
     units_bar = (tqdm(total=units, desc=f"{desc} ({unit})", unit=unit[:-1] if unit.endswith("s") else unit,
                       leave=False, position=1)
-                 if progress and units else None)
+                 if progress and (units or then is not None) else None)
 
     seconds: dict[int, list] = {}
+    follow: dict[int, list[int]] = {}
 
     def finish(i: int, res: dict) -> None:
         seconds[i] = res.pop(_SECONDS, [0.0, 0.0])
@@ -332,22 +281,42 @@ def run_jobs(jobs: list[Job], folder: str | Path | None = None, workers: int = 2
             _save(cache / f"{job_key(jobs[i])}.npz", res)
         bar.update(1)
 
+    def more(i: int) -> list[int]:
+        """Job ``i``'s follow-ups appended to ``jobs``: those not in the cache, to run."""
+        if then is None or i >= n_first:
+            return []
+        new = then(i, results[i])
+        follow[i] = list(range(len(jobs), len(jobs) + len(new)))
+        jobs.extend(new)
+        results.extend([None] * len(new))
+        run = [j for j in follow[i] if not cached(j)]
+        bar.total += len(new)
+        bar.update(len(new) - len(run))
+        if units_bar is not None:
+            units_bar.total += sum(jobs[j].units for j in run)
+            units_bar.refresh()
+        return run
+
+    todo += [j for i in range(n_first) if i not in todo for j in more(i)]  # follow-ups of cached jobs
     if backend == "ray" and todo:
         _run_ray(jobs, todo, workers, finish, cache, units_bar, ray_address)
-    elif workers == 1 or len(todo) == 1:
+    elif todo and (workers == 1 or (len(todo) == 1 and then is None)):
         _PROGRESS = None if units_bar is None else units_bar.update
         try:
             with single_threaded_blas():
-                for i in todo:
+                queue = deque(todo)
+                while queue:
+                    i = queue.popleft()
                     finish(i, _call(jobs[i]))
+                    queue.extend(more(i))
         finally:
             _PROGRESS = None
     elif todo:
-        _run_process(jobs, todo, workers, finish, units_bar)
+        _run_process(jobs, todo, workers, finish, units_bar, more if then is not None else None)
     if units_bar is not None:
         units_bar.close()
     bar.close()
     if times is not None:
         times += [JobTime(job.label, *map(float, seconds.get(i, [0.0, 0.0])), i not in seconds)
                   for i, job in enumerate(jobs)]
-    return results  # type: ignore[return-value]
+    return results, follow  # type: ignore[return-value]

@@ -58,7 +58,7 @@ from arena.layout_types import Layout
 from evobot_sim.results import write_files
 from evobot_sim.robot.features import load_robot_kb, robot_spec
 from evobot_sim.robot.world import resolve_layout
-from evobot_sim.runner import Job, JobTime, run_jobs
+from evobot_sim.runner import Job, JobTime, run_jobs, run_jobs_then
 from evobot_sim.studies.arena_check import close_share
 from evobot_sim.studies.replay import plan_replay
 from evobot_sim.studies.robot_config import DEFAULT_STRATEGIES, SOURCE_LEARNERS, STRATEGIES, RobotStudyConfig
@@ -177,19 +177,25 @@ def run_robot_study(cfg: RobotStudyConfig, out_dir: str | Path, workers: int = 2
 
 def run_robot_studies(plans: list[StudyPlan], folder: str | Path, workers: int = 2, progress: bool = True,
                       backend: str = "process") -> list[dict]:
-    """Several studies with their explorations in one pool, their checks and target runs in another, and their
-    replays in a third.
+    """Several studies with their explorations, checks and target runs in one pool, and their replays in another.
 
     The same jobs as :func:`run_robot_study` would run for each plan (so the same results),
     cached in ``folder/jobs``; pooling keeps both cores busy while one study's exploration
-    would run alone.  Every summary's ``wall_time_s`` is the whole pooled run's.
+    would run alone, and a study's checks and target runs start as soon as its own exploration
+    is done (:func:`~evobot_sim.runner.run_jobs_then`), not after the longest exploration.  Every
+    summary's ``wall_time_s`` is the whole pooled run's.
     """
-    t0, t_ex, t_jobs, t_rep = time.perf_counter(), [], [], []
-    explored = run_jobs([p.exploration() for p in plans], folder, workers=workers, progress=progress,
-                        desc="explorations", backend=backend, times=t_ex)
-    jobs = [p.targets(e) for p, e in zip(plans, explored)]
-    results = _split(run_jobs([j for js in jobs for j in js], folder, workers=workers, progress=progress,
-                              desc="source checks + target runs", backend=backend, times=t_jobs), jobs)
+    t0, t_all, t_rep = time.perf_counter(), [], []
+    jobs: list[list[Job]] = [[] for _ in plans]
+
+    def targets(k: int, explored_k: dict) -> list[Job]:
+        jobs[k] = plans[k].targets(explored_k)
+        return jobs[k]
+
+    explored, results = run_jobs_then([p.exploration() for p in plans], targets, folder, workers=workers,
+                                      progress=progress, desc="explorations, checks + target runs", backend=backend,
+                                      times=t_all)
+    t_ex, t_jobs = t_all[:len(plans)], t_all[len(plans):]
     replays = [p.replay(js, res) for p, js, res in zip(plans, jobs, results)]
     replayed = _split(run_jobs([j for js in replays for j in js], folder, workers=workers, progress=progress,
                                desc="replays", backend=backend, times=t_rep), replays)
