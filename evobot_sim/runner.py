@@ -269,7 +269,7 @@ def _run_all(jobs: list[Job], folder, workers: int, progress: bool, desc: str, b
     units = sum(jobs[i].units for i in todo)
     units_bar = (tqdm(total=units, desc=f"{desc} ({unit})", unit=unit[:-1] if unit.endswith("s") else unit,
                       leave=False, position=1)
-                 if progress and (units or then is not None) else None)
+                 if progress and units else None)  # (follow-ups' units count only on a bar the first jobs made)
 
     seconds: dict[int, list] = {}
     follow: dict[int, list[int]] = {}
