@@ -171,3 +171,12 @@ def test_a_studys_stages_count_no_steps_for_jobs_from_the_cache():
     assert st["target runs"] == [2.0, 7] and st["replay"] == [2.0, 0] and st["report"] == [1.5, 0]
     st = stages({"steps": 500}, results, 1, [ran] * 5, {})
     assert st["exploration"] == [2.0, 500] and st["target runs"] == [4.0, 57]
+
+
+def test_steps_run_counts_only_the_jobs_that_ran():
+    from evobot_sim.robot.floor import steps_run
+    from evobot_sim.runner import JobTime
+
+    ran, cached = JobTime("a", 1.0, 1.0, False), JobTime("b", 0.0, 0.0, True)
+    assert steps_run([{"steps": 500}, {"steps": [3, 4]}, {"x": 1}], [ran, cached, ran]) == 500
+    assert steps_run([{"steps": [3, 4]}], [ran]) == 7 and steps_run([], []) == 0

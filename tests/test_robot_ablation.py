@@ -108,3 +108,10 @@ def test_each_cell_study_gets_the_grids_check_sizes():
     """The cells' source and arena checks are sized by the grid's config, not by the study's defaults."""
     c = TINY.study("bins", "evobot_open")
     assert (c.source_starts, c.source_horizon_s, c.arena_poses) == (2, 5.0, 300)
+
+
+def test_a_rerun_from_the_cache_counts_no_control_steps_as_run(grid):
+    out, s = grid
+    assert s["control_steps_run"] == s["control_steps"]  # the first run made every step itself
+    again = run_ablation(TINY, out, workers=1, progress=False)  # every job now comes from the cache
+    assert again["control_steps"] == s["control_steps"] and again["control_steps_run"] == 0

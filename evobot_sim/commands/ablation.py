@@ -87,8 +87,9 @@ def run(args) -> int:
     before = raw_rate(cfg.physics, seconds=2.0, arena=cfg.arenas[0]).rate  # the floor's rate, before the run
     with ray_session(args.backend, args.ray_address, args.workers):
         summary = run_ablation(cfg, args.out, workers=args.workers, progress=not args.no_progress, backend=args.backend)
-    floor, floor_line = measured_floor(summary["control_steps"], args.workers, summary["wall_time_s"], cfg.physics,
-                                       cfg.arenas[0], before=before)
+    run = summary["control_steps_run"]  # a job read from the cache ran no physics
+    floor, floor_line = measured_floor(run, args.workers, summary["wall_time_s"], cfg.physics, cfg.arenas[0],
+                                       before=before, cached_steps=summary["control_steps"] - run)
     if args.json:
         json.dump({**summary, "physics_floor": floor}, sys.stdout, indent=2, default=str)
         print()

@@ -45,8 +45,9 @@ def run(args) -> int:
                      if v is not None})
     before = raw_rate(cfg.cells()[0].physics, seconds=2.0, arena=cfg.arena).rate  # the floor's rate, before the run
     s = run_source_grid(cfg, args.out, workers=args.workers, progress=not args.no_progress)
-    floor, floor_line = measured_floor(s["control_steps"], args.workers, s["wall_time_s"], cfg.cells()[0].physics,
-                                       cfg.arena, before=before)
+    run = s["control_steps_run"]  # a job read from the cache ran no physics
+    floor, floor_line = measured_floor(run, args.workers, s["wall_time_s"], cfg.cells()[0].physics, cfg.arena,
+                                       before=before, cached_steps=s["control_steps"] - run)
     if args.json:
         json.dump({**s, "physics_floor": floor}, sys.stdout, indent=2, default=str)
         print()

@@ -151,6 +151,12 @@ def floor_report(control_steps: int, workers: int, wall_s: float, rate: float,
     return out, line
 
 
+def steps_run(results: Sequence[dict], times: Sequence) -> int:
+    """The control steps of the jobs that ran, not read from the cache: every result's ``steps`` summed, over
+    the jobs whose :class:`~evobot_sim.runner.JobTime` is not ``cached`` (``times``: ``run_jobs(..., times=)``)."""
+    return sum(int(np.sum(r["steps"])) for r, t in zip(results, times) if "steps" in r and not t.cached)
+
+
 def floor_rate(rates: Sequence[float]) -> float:
     """The raw rate a run's floor is taken at: the fastest of those measured in it (at its start and end),
     so the floor is the least the run could have taken on this machine."""

@@ -44,6 +44,7 @@ from agents.qlearning.qlambda import QLambdaConfig
 from evobot_sim import plots
 from evobot_sim.results import mean_ci95, paired_auc, versions, write_csv, write_summary
 from evobot_sim.robot.features import robot_spec
+from evobot_sim.robot.floor import steps_run
 from evobot_sim.robot.world import resolve_layout
 from evobot_sim.runner import Job, run_jobs
 from evobot_sim.studies.arena_check import close_share, write_arena_report
@@ -152,8 +153,10 @@ def run_ablation(cfg: AblationConfig, out_dir: str | Path, workers: int = 2, pro
 
     # 2. one exploration per cell (paper: 1 h of random driving), all cells in one pool
     studies = {c: cfg.study(*c) for c in cfg.cells}
+    t_ex, t_run, ran = [], [], []  # the jobs' times, and the control steps of the checks that ran
     explored = run_jobs([Job(explore_job, {"cfg": studies[c].to_dict()}, f"explore:{_cell_name(*c)}") for c in cfg.cells],
-                        out, workers=workers, progress=progress, desc="explorations", backend=backend)
+                        out, workers=workers, progress=progress, desc="explorations", backend=backend, times=t_ex)
+    steps_ran = steps_run(explored, t_ex)
     explored = dict(zip(cfg.cells, explored))
 
     # 3. the knowledge base of each cell (Algorithm 1 on its source tasks) and its source-policy check
@@ -175,7 +178,7 @@ def run_ablation(cfg: AblationConfig, out_dir: str | Path, workers: int = 2, pro
         if len(W):  # the cell's arms, with the controls' own knowledge bases (fixed_source, unrelated_kb)
             kbs = write_arm_knowledge(s, cell_dir, cell_dir / "knowledge_base.npz", e, names, fingerprint, s.strategies)
             jobs += plan_target_jobs(s, s.strategies, kbs, names)
-        res = run_study_source_check(s, layouts[arena], W, names, workers, progress, out, backend=backend)
+        res = run_study_source_check(s, layouts[arena], W, names, workers, progress, out, backend=backend, ran=ran)
         if res is not None:
             check_steps += sum(int(e[7]) for e in res["episodes"])  # the episodes' control steps
             write_source_report(res, cell_dir)
@@ -189,14 +192,15 @@ def run_ablation(cfg: AblationConfig, out_dir: str | Path, workers: int = 2, pro
             source[c] = {"verdict": "no source task was discovered", "transfer_evaluable": False, "tasks": {}}
 
     # 4. every cell x arm x run, one pool
-    results = run_jobs(jobs, out, workers=workers, progress=progress, desc="target runs", backend=backend)
+    results = run_jobs(jobs, out, workers=workers, progress=progress, desc="target runs", backend=backend, times=t_run)
+    steps_ran += sum(ran) + steps_run(results, t_run)
 
     # 5. report
     summary = _report(cfg, out, studies, jobs, results, source, arena_check, names_of)
     steps = (sum(int(e["steps"]) for e in explored.values()) + check_steps
              + sum(int(np.sum(r["steps"])) for r in results))  # every control step of physics the grid ran
     summary.update({"wall_time_s": round(time.perf_counter() - t0, 2), "workers": workers, "backend": backend,
-                    "control_steps": steps})
+                    "control_steps": steps, "control_steps_run": steps_ran})  # run: not read from the cache
     write_summary(out, summary)
     return summary
 

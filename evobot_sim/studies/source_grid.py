@@ -21,6 +21,7 @@ import numpy as np
 from agents.qlearning.fqi import FQIConfig
 
 from evobot_sim.results import versions, write_csv, write_summary
+from evobot_sim.robot.floor import steps_run
 from evobot_sim.robot.world import resolve_layout
 from evobot_sim.runner import Job, run_jobs
 from evobot_sim.studies.robot_config import RobotStudyConfig
@@ -81,12 +82,13 @@ def run_source_grid(cfg: SourceGridConfig, out_dir, workers: int = 2, progress: 
     cells = cfg.cells()
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
+    t_ex, t_chk = [], []
     explored = run_jobs([Job(_timed_explore, {"cfg": c.to_dict()}, _label(c))
-                         for c in cells], out, workers=workers, progress=progress, desc="explorations")
+                         for c in cells], out, workers=workers, progress=progress, desc="explorations", times=t_ex)
     names_of = [source_names(layout, e["patterns"]) for e in explored]
     plans = [plan_study_source_check(c, layout, np.asarray(e["weights"]), names) for c, e, names in zip(cells, explored, names_of)]
     flat = run_jobs([j for p in plans if p is not None for j in p.jobs], out, workers=workers, progress=progress,
-                    desc="source checks")  # every cell's checks in one pool
+                    desc="source checks", times=t_chk)  # every cell's checks in one pool
     checks, k = [], 0
     for p in plans:
         n = len(p.jobs) if p is not None else 0
@@ -117,6 +119,7 @@ def run_source_grid(cfg: SourceGridConfig, out_dir, workers: int = 2, progress: 
     write_csv(out / "source_grid.csv", header, rows)
     steps = sum(int(e["steps"]) for e in explored) + sum(int(np.sum(r["steps"])) for r in flat)
     result = {"study": "source_grid", "config": cfg.to_dict(), "rows": summary, "versions": versions(),
-              "wall_time_s": round(time.perf_counter() - t0, 1), "control_steps": steps}
+              "wall_time_s": round(time.perf_counter() - t0, 1), "control_steps": steps,
+              "control_steps_run": steps_run(explored, t_ex) + steps_run(flat, t_chk)}  # not read from the cache
     write_summary(out, result)
     return result

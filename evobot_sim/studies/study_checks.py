@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from evobot_sim.robot.floor import steps_run
 from evobot_sim.runner import Job, run_jobs
 from evobot_sim.studies.planner_check import plan_planner_check
 from evobot_sim.studies.robot_config import RobotStudyConfig
@@ -44,13 +45,18 @@ def plan_study_source_check(cfg: RobotStudyConfig, layout, W, names) -> SourceCh
 
 
 def run_study_source_check(cfg: RobotStudyConfig, layout, W, names, workers: int, progress: bool, folder,
-                           backend: str = "process") -> dict | None:
-    """:func:`plan_study_source_check`, run (None if there is nothing to check)."""
+                           backend: str = "process", ran: list[int] | None = None) -> dict | None:
+    """:func:`plan_study_source_check`, run (None if there is nothing to check); ``ran`` gets the control steps
+    of its jobs that ran, not read from the cache (:func:`evobot_sim.robot.floor.steps_run`)."""
     plan = plan_study_source_check(cfg, layout, W, names)
     if plan is None:
         return None
-    return plan.result(run_jobs(plan.jobs, folder, workers=workers, progress=progress, desc="source check",
-                                backend=backend))
+    times: list = []
+    results = run_jobs(plan.jobs, folder, workers=workers, progress=progress, desc="source check", backend=backend,
+                       times=times)
+    if ran is not None:
+        ran.append(steps_run(results, times))
+    return plan.result(results)
 
 
 def plan_control_checks(cfg: RobotStudyConfig, layout, explored: dict) -> dict:
