@@ -41,6 +41,7 @@ Backends
 
 from __future__ import annotations
 
+import itertools
 import multiprocessing
 import time
 from collections import deque
@@ -229,13 +230,10 @@ def run_jobs_then(jobs: list[Job], then: Callable[[int, dict], list[Job]], folde
         follow = [then(i, r) for i, r in enumerate(first)]
         flat = run_jobs([j for js in follow for j in js], folder, workers, progress, desc, backend,
                         ray_address=ray_address, times=t2)
-        of, k = [], 0
-        for js in follow:
-            of.append(list(range(k, k + len(js))))
-            k += len(js)
         if times is not None:
             times += t1 + t2
-        return first, [[flat[j] for j in idx] for idx in of]
+        ends = list(itertools.accumulate(len(js) for js in follow))
+        return first, [flat[e - len(js):e] for js, e in zip(follow, ends)]
     n = len(jobs)
     flat_times: list[JobTime] = []
     results, of = _run_all(jobs, folder, workers, progress, desc, backend, "units", ray_address, flat_times, then)
@@ -259,9 +257,13 @@ def _run_all(jobs: list[Job], folder, workers: int, progress: bool, desc: str, b
     results: list[dict | None] = [None] * len(jobs)
     cache = Path(folder) / "jobs" if folder is not None else None
 
+    paths: dict[int, Path] = {}  # job -> its cache file (its key hashes every file it names: once per job)
+
     def cached(i: int) -> bool:
-        if cache is not None and (cache / f"{job_key(jobs[i])}.npz").exists():
-            results[i] = _load(cache / f"{job_key(jobs[i])}.npz")
+        if cache is not None:
+            paths[i] = cache / f"{job_key(jobs[i])}.npz"
+            if paths[i].exists():
+                results[i] = _load(paths[i])
         return results[i] is not None
 
     todo = [i for i in range(len(jobs)) if not cached(i)]
@@ -278,7 +280,7 @@ def _run_all(jobs: list[Job], folder, workers: int, progress: bool, desc: str, b
         seconds[i] = res.pop(_SECONDS, [0.0, 0.0])
         results[i] = res
         if cache is not None:
-            _save(cache / f"{job_key(jobs[i])}.npz", res)
+            _save(paths[i], res)
         bar.update(1)
 
     def more(i: int) -> list[int]:

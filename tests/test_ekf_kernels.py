@@ -45,7 +45,7 @@ def _inputs(seed, n=900):
 
 @pytest.mark.parametrize("noise", [LocalizationNoise(), LocalizationNoise.fitted(), LocalizationNoise(fix_hz=0.0)],
                          ids=["hand", "fitted", "no-fix"])
-def test_compiled_kernels_are_the_python_reference_bit_for_bit(noise, monkeypatch):
+def test_compiled_kernels_are_the_python_reference_bit_for_bit(noise):
     travel, poses = _inputs(5)
     x0 = (0.3, 0.4, math.pi - 0.01)  # the heading crosses +-pi
     fast = PoseEstimator(0.098, 1 / 3, np.random.default_rng(9), noise, x0, ekf=ScalarPoseEKF)

@@ -5,7 +5,6 @@ first job ends."""
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,15 +12,11 @@ import pytest
 from evobot_sim.runner import Job, run_jobs, run_jobs_then
 
 
-def draw(seed: int, n: int, folder: str = "") -> dict:
-    """A seeded result; with ``folder``, the moment it started and ended (for the overlap test)."""
-    t = time.time()
+def draw(seed: int, n: int) -> dict:
+    """A seeded result, and the moment it ended (for the overlap test); ``n`` > 1000: sleeps n ms first."""
     if n > 1000:
         time.sleep(n / 1000.0)
-    out = {"x": np.random.default_rng(seed).normal(size=3), "seed": seed, "start": t, "end": time.time()}
-    if folder:
-        Path(folder, f"{seed}").write_text(f"{t} {time.time()}")
-    return out
+    return {"x": np.random.default_rng(seed).normal(size=3), "seed": seed, "end": time.time()}
 
 
 def follow_up(seed: int, base: float) -> dict:
@@ -50,7 +45,7 @@ def _staged(folder=None):
 def _same(a, b):
     assert set(a) == set(b)
     for key in a:
-        if key not in ("start", "end"):
+        if key != "end":
             np.testing.assert_array_equal(np.asarray(a[key]), np.asarray(b[key]), err_msg=key)
 
 
@@ -92,14 +87,11 @@ def test_follow_ups_of_a_cached_job_run_and_a_missing_follow_up_is_recomputed(tm
             _same(a, b)
 
 
-def test_a_follow_up_starts_before_the_slowest_first_job_ends(tmp_path):
-    marks = tmp_path / "marks"
-    marks.mkdir()
-    jobs = [Job(draw, {"seed": 1, "n": 3000, "folder": str(marks)}, "slow"),
-            Job(draw, {"seed": 2, "n": 10, "folder": str(marks)}, "quick")]
+def test_a_follow_up_starts_before_the_slowest_first_job_ends():
+    jobs = [Job(draw, {"seed": 1, "n": 3000}, "slow"), Job(draw, {"seed": 2, "n": 10}, "quick")]
 
     def then(i, res):
-        return [Job(draw, {"seed": 50 + i, "n": 10, "folder": str(marks)}, f"after{i}")]
+        return [Job(draw, {"seed": 50 + i, "n": 10}, f"after{i}")]
 
     first, follow = run_jobs_then(jobs, then, None, workers=2, progress=False)
     quick_follow_up_end = follow[1][0]["end"]

@@ -57,6 +57,7 @@ from arena.layout_types import Layout
 
 from evobot_sim.results import write_files
 from evobot_sim.robot.features import load_robot_kb, robot_spec
+from evobot_sim.robot.floor import steps_run
 from evobot_sim.robot.world import resolve_layout
 from evobot_sim.runner import Job, JobTime, run_jobs, run_jobs_then
 from evobot_sim.studies.arena_check import close_share
@@ -222,15 +223,12 @@ def stages(explored: dict, results: list[dict], n_checks: int, times: list[JobTi
     rest (:func:`evobot_sim.robot.floor.floor_report`)."""
     k = 1 + len(results)  # times: the exploration, then the checks' and target runs' jobs, then the replay
 
-    def steps(rs, ts) -> int:
-        return sum(int(np.sum(r["steps"])) for r, t in zip(rs, ts) if "steps" in r and not t.cached)
-
     def wall(ts) -> float:
         return round(sum(t.wall_s for t in ts), 3)
 
-    out = {"exploration": [wall(times[:1]), 0 if times[0].cached else int(explored["steps"])],
-           "checks": [wall(times[1:1 + n_checks]), steps(results[:n_checks], times[1:1 + n_checks])],
-           "target runs": [wall(times[1 + n_checks:k]), steps(results[n_checks:], times[1 + n_checks:k])],
+    out = {"exploration": [wall(times[:1]), steps_run([explored], times[:1])],
+           "checks": [wall(times[1:1 + n_checks]), steps_run(results[:n_checks], times[1:1 + n_checks])],
+           "target runs": [wall(times[1 + n_checks:k]), steps_run(results[n_checks:], times[1 + n_checks:k])],
            "replay": [wall(times[k:]), 0]}
     return {**out, **{name: [round(s, 3), 0] for name, s in here.items()}}
 
